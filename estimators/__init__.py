@@ -1,0 +1,26 @@
+"""Reconstruction of visual features and depths under total image loss: one interface, many methods.
+
+>>> import estimators
+>>> est = estimators.create("exact", Dx=0.1, Cx=0.05, Cy=0.02, f=1.0)
+>>> psi1 = est.propagate(psi0, qdot, theta, dt)  # doctest: +SKIP
+
+See :mod:`estimators.base` for the interface and how to add an estimator.
+"""
+
+from estimators.base import DepthCrossingError, Estimator, EstimatorState, Measurement
+from estimators.registry import ENTRY_POINT_GROUP, PluginWarning, create, get, names, register, reload_plugins, unregister
+
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "DepthCrossingError",
+    "Estimator",
+    "EstimatorState",
+    "Measurement",
+    "PluginWarning",
+    "create",
+    "get",
+    "names",
+    "register",
+    "reload_plugins",
+    "unregister",
+]

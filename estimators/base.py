@@ -1,0 +1,294 @@
+"""The one estimator interface every reconstruction method implements.
+
+An estimator propagates the paper's state
+``psi = [X1, Y1, ..., Xn, Yn, z1, ..., zn]`` over one control period
+``[t_k, t_k + dt]`` with ``qdot = (v, omega, varpi)`` held and the pan angle
+``theta_k`` known (eq. (5)). ``propagate`` is pure: it reads its arguments
+and the estimator's frozen parameters, and changes nothing.
+
+The closed loop needs a little more than ``propagate``: start from a
+measurement, carry a covariance (filters), fold in new measurements of the
+visible points. That is the *stateful layer*, still free of hidden state:
+every method takes an :class:`EstimatorState` and returns a new one.
+
+To implement a new estimator
+----------------------------
+1. Subclass :class:`Estimator` and set the class data: ``name``, ``order``
+   (an int, or ``None`` with ``exact = True`` for a closed form),
+   ``batched`` (does ``_propagate`` handle a leading batch axis natively),
+   ``differentiable`` and ``provides_covariance``.
+2. Implement ``_propagate(psi, qdot, theta, dt)``. It receives validated,
+   2-D float arrays: ``psi`` ``(B, 3n)`` with every ``z > 0``, ``qdot``
+   ``(B, 3)`` or ``(1, 3)``, ``theta`` and ``dt`` ``(B,)`` or ``(1,)``, all
+   finite and ``dt > 0``. It returns ``(B, 3n)``. If ``batched`` is False
+   it is called once per sample with ``B = 1``.
+3. Optionally accept options as keyword arguments in ``__init__`` (call
+   ``super().__init__(geometry=..., f=...)`` first), and validate them with
+   errors that name the option.
+4. Filters override :meth:`Estimator.predict` and :meth:`Estimator.update`
+   to carry ``EstimatorState.cov``; estimators with memory (multi-step
+   methods across periods) use ``EstimatorState.memory``.
+5. Register it: ``estimators.register("my-name", MyEstimator)`` at run time,
+   or in your package's ``pyproject.toml``::
+
+       [project.entry-points."visloss.estimators"]
+       my-name = "my_package.module:MyEstimator"
+
+6. Run the shared suite on it: ``tests/test_estimator_contract.py`` is
+   parametrized over :func:`estimators.names`, so a registered plugin is
+   tested like the built-ins.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Mapping
+
+import numpy as np
+
+from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
+
+
+class DepthCrossingError(ValueError):
+    """A point's depth reached 0 inside the period: it passed through the camera's plane.
+
+    ``samples`` and ``points`` give the batch and point indices concerned.
+    """
+
+    def __init__(self, message: str, samples, points):
+        super().__init__(message)
+        self.samples = np.asarray(samples, dtype=int)
+        self.points = np.asarray(points, dtype=int)
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the camera gives at one instant.
+
+    s: measured features ``(2n,)``, in units of ``f``; entries of points not visible are ignored.
+    visible: per-point visibility ``(n,)``; ``None`` means all visible.
+    z: depths ``(n,)`` if some source knows them (the paper's assumption), else ``None``.
+    R: feature-noise covariance ``(2n, 2n)``, in units of ``f`` squared, for filters.
+    """
+
+    s: np.ndarray
+    visible: np.ndarray | None = None
+    z: np.ndarray | None = None
+    R: np.ndarray | None = None
+
+    def visible_mask(self) -> np.ndarray:
+        n = np.shape(self.s)[-1] // 2
+        if self.visible is None:
+            return np.ones(n, dtype=bool)
+        mask = np.asarray(self.visible, dtype=bool)
+        if mask.shape != (n,):
+            raise ValueError(f"visible must have shape ({n},), got shape {mask.shape}")
+        return mask
+
+
+@dataclass(frozen=True)
+class EstimatorState:
+    """Estimate of ``psi`` (``(3n,)``), its covariance if the estimator has one, and any memory."""
+
+    psi: np.ndarray
+    cov: np.ndarray | None = None
+    memory: Mapping[str, Any] = field(default_factory=dict)
+
+    def replace(self, **changes) -> "EstimatorState":
+        return dataclasses.replace(self, **changes)
+
+
+class Estimator:
+    """Base class: checks inputs, normalizes shapes, and defines the stateful layer.
+
+    Subclasses fill :meth:`_propagate` (see the module docstring for the recipe).
+    """
+
+    name: ClassVar[str] = ""
+    order: ClassVar[int | None] = None
+    exact: ClassVar[bool] = False
+    batched: ClassVar[bool] = True
+    differentiable: ClassVar[bool] = False
+    provides_covariance: ClassVar[bool] = False
+
+    def __init__(
+        self,
+        geometry: RobotGeometry | None = None,
+        *,
+        Dx: float | None = None,
+        Cx: float | None = None,
+        Cy: float | None = None,
+        f: float = 1.0,
+    ):
+        geometry = geometry if geometry is not None else PAPER_SIM_GEOMETRY
+        changes = {k: v for k, v in (("Dx", Dx), ("Cx", Cx), ("Cy", Cy)) if v is not None}
+        self.geometry = dataclasses.replace(geometry, **changes) if changes else geometry
+        f = _scalar("f", f)
+        if not f > 0:
+            raise ValueError(f"f must be > 0, got f = {f!r}")
+        self.f = f
+
+    def __repr__(self) -> str:
+        g = self.geometry
+        return f"{type(self).__name__}(Dx={g.Dx}, Cx={g.Cx}, Cy={g.Cy}, f={self.f})"
+
+    @classmethod
+    def properties(cls) -> dict[str, Any]:
+        """The declared properties, for tables and for choosing an estimator."""
+        return {
+            "name": cls.name,
+            "order": cls.order,
+            "exact": cls.exact,
+            "batched": cls.batched,
+            "differentiable": cls.differentiable,
+            "provides_covariance": cls.provides_covariance,
+        }
+
+    # -- the pure propagation ------------------------------------------------
+    def propagate(self, psi, qdot, theta, dt) -> np.ndarray:
+        """``psi`` at ``t_k + dt`` from ``psi`` at ``t_k`` with ``qdot`` held, eq. (5).
+
+        psi: ``(3n,)`` or ``(B, 3n)``; qdot: ``(3,)`` or ``(B, 3)``; theta: scalar or ``(B,)``;
+        dt: scalar or ``(B,)``, seconds, > 0. Returns an array of the shape of ``psi``.
+        Raises ``ValueError`` naming the parameter for bad input, and
+        :class:`DepthCrossingError` if a depth reaches 0 within the period.
+        """
+        psi2, qdot2, theta2, dt2, single = check_inputs(psi, qdot, theta, dt)
+        if self.batched or psi2.shape[0] == 1:
+            out = self._propagate(psi2, qdot2, theta2, dt2)
+        else:
+            out = np.concatenate(
+                [
+                    self._propagate(psi2[b : b + 1], _row(qdot2, b), _row(theta2, b), _row(dt2, b))
+                    for b in range(psi2.shape[0])
+                ]
+            )
+        check_result(out, psi2, qdot2, theta2, dt2)
+        return out[0] if single else out
+
+    def _propagate(self, psi: np.ndarray, qdot: np.ndarray, theta: np.ndarray, dt: np.ndarray) -> np.ndarray:
+        raise NotImplementedError(f"{type(self).__name__} must implement _propagate")
+
+    # -- the stateful layer used by the closed loop --------------------------
+    def reset(self, measurement: Measurement, z=None) -> EstimatorState:
+        """State from a full measurement and depths (``z`` overrides ``measurement.z``)."""
+        z = measurement.z if z is None else z
+        if z is None:
+            raise ValueError("z is required to reset an estimator: the camera does not measure depth")
+        s = np.asarray(measurement.s, dtype=float)
+        psi = np.concatenate([s, np.asarray(z, dtype=float)])
+        check_inputs(psi, np.zeros(3), 0.0, 1.0)
+        return EstimatorState(psi=psi)
+
+    def predict(self, state: EstimatorState, qdot, theta, dt) -> EstimatorState:
+        """State at ``t_k + dt`` (the image is lost): propagation of the mean."""
+        return state.replace(psi=self.propagate(state.psi, qdot, theta, dt))
+
+    def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
+        """Fold in a measurement: visible points take the measured features (and depths, if given).
+
+        Without a noise model the measurement is trusted: this is what the
+        paper does while the image is available. Filters override this.
+        """
+        mask = measurement.visible_mask()
+        psi = np.array(state.psi, dtype=float)
+        n = mask.size
+        s_meas = np.asarray(measurement.s, dtype=float)
+        feat = np.repeat(mask, 2)
+        psi[: 2 * n][feat] = s_meas[feat]
+        if measurement.z is not None:
+            psi[2 * n :][mask] = np.asarray(measurement.z, dtype=float)[mask]
+        return state.replace(psi=psi)
+
+
+def _row(a: np.ndarray, b: int) -> np.ndarray:
+    return a if a.shape[0] == 1 else a[b : b + 1]
+
+
+def _scalar(name: str, value) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {name} = {value!r}") from None
+    if not np.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {name} = {out!r}")
+    return out
+
+
+def _first_bad(name: str, arr: np.ndarray, bad: np.ndarray, rule: str) -> ValueError:
+    idx = tuple(int(i) for i in np.argwhere(bad)[0])
+    where = f"{name}[{', '.join(map(str, idx))}]" if idx else name
+    return ValueError(f"{name} must be {rule}, got {where} = {arr[idx]!r}")
+
+
+def check_inputs(psi, qdot, theta, dt):
+    """Validate and normalize the arguments of ``propagate``.
+
+    Returns ``psi (B, 3n)``, ``qdot (B|1, 3)``, ``theta (B|1,)``, ``dt (B|1,)`` and
+    whether ``psi`` was a single sample.
+    """
+    psi = np.asarray(psi, dtype=float)
+    if psi.ndim not in (1, 2) or psi.shape[-1] == 0 or psi.shape[-1] % 3:
+        raise ValueError(f"psi must have shape (3n,) or (B, 3n) with n >= 1, got shape {psi.shape}")
+    single = psi.ndim == 1
+    psi2 = psi[None] if single else psi
+    B, n = psi2.shape[0], psi2.shape[1] // 3
+    if B == 0:
+        raise ValueError("psi must hold at least one sample, got shape (0, 3n)")
+    if not np.isfinite(psi2).all():
+        raise _first_bad("psi", psi, ~np.isfinite(psi), "finite")
+    z = psi2[:, 2 * n :]
+    if not (z > 0).all():
+        b, i = np.argwhere(~(z > 0))[0]
+        where = f"z[{i}]" if single else f"z[{b}, {i}]"
+        raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {z[b, i]!r}")
+
+    qdot = np.asarray(qdot, dtype=float)
+    if qdot.shape == (3,):
+        qdot2 = qdot[None]
+    elif qdot.ndim == 2 and qdot.shape[1] == 3 and qdot.shape[0] in (1, B) and not single:
+        qdot2 = qdot
+    else:
+        want = "(3,)" if single else f"(3,) or ({B}, 3)"
+        raise ValueError(f"qdot must have shape {want}, got shape {qdot.shape}")
+    if not np.isfinite(qdot2).all():
+        raise _first_bad("qdot", qdot, ~np.isfinite(qdot), "finite")
+
+    theta2 = _per_sample("theta", theta, B, single)
+    dt2 = _per_sample("dt", dt, B, single)
+    if not (dt2 > 0).all():
+        raise _first_bad("dt", np.asarray(dt, dtype=float), ~(np.asarray(dt, dtype=float) > 0), "> 0 seconds")
+    return psi2, qdot2, theta2, dt2, single
+
+
+def _per_sample(name: str, value, B: int, single: bool) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        out = arr.reshape(1)
+    elif arr.ndim == 1 and arr.shape[0] in (1, B) and not single:
+        out = arr
+    else:
+        want = "a scalar" if single else f"a scalar or shape ({B},)"
+        raise ValueError(f"{name} must be {want}, got shape {arr.shape}")
+    if not np.isfinite(out).all():
+        raise _first_bad(name, arr, ~np.isfinite(arr), "finite")
+    return out
+
+
+def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:
+    """Report a propagation that left the domain instead of returning NaN, inf or ``z <= 0``."""
+    n = out.shape[1] // 3
+    z = out[:, 2 * n :]
+    finite = np.isfinite(out)
+    if finite.all() and (z > 0).all():
+        return
+    bad_z = ~(z > 0) | ~finite[:, 2 * n :] | ~finite[:, : 2 * n].reshape(-1, n, 2).all(axis=2)
+    samples, points = np.nonzero(bad_z)
+    b, i = int(samples[0]), int(points[0])
+    raise DepthCrossingError(
+        f"depth of point {i} (sample {b}) reached 0 within the period (dt = {float(_row(dt, b)[0])!r} s, "
+        f"z_k = {psi[b, 2 * n + i]!r}): the point crossed the camera plane and has no projection",
+        samples,
+        points,
+    )

@@ -1,0 +1,77 @@
+"""CasADi's CVODES integrator on eq. (5): an independent high-accuracy reference.
+
+CVODES with its defaults (BDF, Newton) is *less* accurate here than its
+tolerances suggest (about 4e-7 at rtol 1e-10, ``shared/notes/library-notes.md``);
+Adams with functional iteration at rtol = atol = 1e-12 reaches about 1e-10
+against the closed form and is what this estimator uses. The symbolic
+right-hand side is eq. (4) written afresh in CasADi (it shares no code with
+:mod:`robot.interaction`), time is scaled to ``[0, 1]`` so that one
+integrator serves every ``dt``, and integrators are built once per number
+of points and reused.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from estimators.base import Estimator
+
+
+@lru_cache(maxsize=None)
+def _integrator(n: int, Dx: float, Cx: float, Cy: float, f: float, rtol: float, atol: float):
+    import casadi as ca
+
+    psi = ca.SX.sym("psi", 3 * n)
+    theta = ca.SX.sym("theta")
+    par = ca.SX.sym("p", 4)  # v, omega, varpi, dt
+    v, w, p, dt = par[0], par[1], par[2], par[3]
+    c, s = ca.cos(theta), ca.sin(theta)
+    Vy = -s * v + (Dx * c + Cx) * w + Cx * p
+    Vz = c * v + (Dx * s - Cy) * w - Cy * p
+    Wx = -w - p
+    X, Y, z = psi[0 : 2 * n : 2], psi[1 : 2 * n : 2], psi[2 * n :]
+    dX = X / z * Vz + X * Y / f * Wx
+    dY = -f / z * Vy + Y / z * Vz + (f + Y * Y / f) * Wx
+    dz = -Vz - z * Y / f * Wx
+    rhs = ca.SX.zeros(3 * n + 1)
+    rhs[0 : 2 * n : 2] = dX
+    rhs[1 : 2 * n : 2] = dY
+    rhs[2 * n : 3 * n] = dz
+    rhs[3 * n] = p
+    dae = {"x": ca.vertcat(psi, theta), "p": par, "ode": dt * rhs}
+    opts = {
+        "abstol": atol,
+        "reltol": rtol,
+        "linear_multistep_method": "adams",
+        "nonlinear_solver_iteration": "functional",
+        "max_num_steps": 100000,
+    }
+    return ca.integrator("visloss_cvodes", "cvodes", dae, 0.0, 1.0, opts)
+
+
+class CasadiEstimator(Estimator):
+    """CVODES (Adams, functional iteration) through CasADi; tolerances default to 1e-12."""
+
+    name = "casadi"
+    order = None
+    exact = False
+    batched = True
+
+    def __init__(self, geometry=None, *, rtol: float = 1e-12, atol: float = 1e-12, **kwargs):
+        super().__init__(geometry, **kwargs)
+        for key, value in (("rtol", rtol), ("atol", atol)):
+            if not (np.isfinite(value) and 0 < value <= 1e-10):
+                raise ValueError(f"{key} must be in (0, 1e-10] for a reference integrator, got {key} = {value!r}")
+        self.rtol, self.atol = float(rtol), float(atol)
+
+    def _propagate(self, psi, qdot, theta, dt):
+        B, n3 = psi.shape
+        g = self.geometry
+        F = _integrator(n3 // 3, g.Dx, g.Cx, g.Cy, self.f, self.rtol, self.atol)
+        x0 = np.concatenate([psi, np.broadcast_to(theta, (B,))[:, None]], axis=1)
+        par = np.concatenate([np.broadcast_to(qdot, (B, 3)), np.broadcast_to(dt, (B,))[:, None]], axis=1)
+        # CasADi evaluates column-wise: one call for the whole batch.
+        xf = F(x0=x0.T, p=par.T)["xf"]
+        return np.asarray(xf).T[:, :n3].copy()

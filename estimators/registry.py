@@ -1,0 +1,122 @@
+"""Names to estimator factories: built-ins, run-time registrations and entry-point plugins.
+
+Built-ins are ``"module:attr"`` strings imported on first use (CasADi and
+scipy load only when asked for). Third-party packages declare
+
+    [project.entry-points."visloss.estimators"]
+    my-name = "my_package.module:MyEstimator"
+
+The group is read lazily, on the first lookup or listing that needs it,
+never at import time; a plugin that fails to load warns with its name and
+is skipped, so one broken package cannot break the others.
+"""
+
+from __future__ import annotations
+
+import importlib
+import warnings
+from importlib.metadata import entry_points
+from typing import Any, Callable
+
+ENTRY_POINT_GROUP = "visloss.estimators"
+
+_BUILTINS: dict[str, str] = {
+    "exact": "estimators.exact:ExactEstimator",
+    "euler": "estimators.runge_kutta:EulerEstimator",
+    "rk4": "estimators.runge_kutta:RK4Estimator",
+    "abm4": "estimators.runge_kutta:AdamsBashforthMoultonEstimator",
+    "casadi": "estimators.casadi_cvodes:CasadiEstimator",
+    "scipy": "estimators.scipy_ivp:ScipyEstimator",
+}
+
+_registry: dict[str, str | Callable[..., Any]] = dict(_BUILTINS)
+_plugins_loaded = False
+
+
+class PluginWarning(UserWarning):
+    """A ``visloss.estimators`` entry point could not be read or loaded."""
+
+
+def register(name: str, factory: str | Callable[..., Any], *, overwrite: bool = False) -> None:
+    """Register ``factory`` (a callable returning an estimator, or a ``"module:attr"`` string) as ``name``."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"name must be a non-empty string, got name = {name!r}")
+    if not (callable(factory) or (isinstance(factory, str) and ":" in factory)):
+        raise ValueError(f"factory must be callable or a 'module:attr' string, got factory = {factory!r}")
+    if name in _registry and not overwrite:
+        raise ValueError(f"estimator {name!r} is already registered; pass overwrite=True to replace it")
+    _registry[name] = factory
+
+
+def unregister(name: str) -> None:
+    """Remove a registration (built-ins included); unknown names raise ``KeyError``."""
+    if name not in _registry:
+        raise KeyError(f"no estimator named {name!r}")
+    del _registry[name]
+
+
+def _load_plugins() -> None:
+    global _plugins_loaded
+    if _plugins_loaded:
+        return
+    _plugins_loaded = True
+    try:
+        eps = entry_points(group=ENTRY_POINT_GROUP)
+    except Exception as exc:  # a corrupt distribution's metadata must not break the package
+        warnings.warn(f"could not read entry points {ENTRY_POINT_GROUP!r}: {exc}", PluginWarning, stacklevel=3)
+        return
+    for ep in eps:
+        if ep.name not in _registry:
+            _registry[ep.name] = ep
+
+
+def reload_plugins() -> None:
+    """Read the entry-point group again (after installing a plugin in a running session)."""
+    global _plugins_loaded
+    for key in [k for k, v in _registry.items() if hasattr(v, "load")]:
+        del _registry[key]
+    _plugins_loaded = False
+    _load_plugins()
+
+
+def _resolve(name: str, target) -> Callable[..., Any] | None:
+    try:
+        if isinstance(target, str):
+            module, _, attr = target.partition(":")
+            return getattr(importlib.import_module(module), attr)
+        if hasattr(target, "load"):  # an entry point
+            return target.load()
+        return target
+    except Exception as exc:
+        if name in _BUILTINS:
+            raise
+        warnings.warn(f"estimator plugin {name!r} failed to load and is skipped: {exc!r}", PluginWarning, stacklevel=4)
+        _registry.pop(name, None)
+        return None
+
+
+def names() -> list[str]:
+    """Every registered estimator name: built-ins, run-time registrations and plugins."""
+    _load_plugins()
+    return sorted(_registry)
+
+
+def get(name: str) -> Callable[..., Any]:
+    """The factory registered as ``name``; an unknown name lists the valid ones."""
+    if name not in _registry:
+        _load_plugins()
+    if name in _registry:
+        factory = _resolve(name, _registry[name])
+        if factory is not None:
+            _registry[name] = factory
+            return factory
+    raise ValueError(f"unknown estimator {name!r}; valid names: {', '.join(names())}")
+
+
+def create(name_or_estimator, **options):
+    """An estimator by registered name (with keyword options such as ``Dx``, ``f``), or an instance as is."""
+    if not isinstance(name_or_estimator, str):
+        if options:
+            raise ValueError("options cannot be given with an estimator instance")
+        return name_or_estimator
+    return get(name_or_estimator)(**options)

@@ -1,0 +1,93 @@
+"""Geometry of the cart, pan-platform and camera, and the reduced Jacobian of eq. (1).
+
+Frames (Fig. 1(a)), all right-handed, ``k`` the world's upward vertical:
+
+- ``F_M``: robot reference point ``M``, ``x_M`` along the cart's heading ``phi``.
+- ``F_P``: pan-platform centre ``P = M + D_x x_M``, ``x_P`` at angle ``theta``
+  (the pan angle) from ``x_M``, ``y_P = k x x_P``.
+- ``F_C``: camera centre ``C = P + C_x x_P + C_y y_P``; optical axis
+  ``z_C = x_P``, ``y_C = y_P`` (horizontal), ``x_C = -k`` (vertical, down).
+
+With these frames the camera's velocity, written in ``F_C``, is exactly
+``(V_yC, V_zC, Omega_xC) = J_r(theta) (v, omega, varpi)`` of eq. (1); this
+is checked in the tests by differentiating the camera pose numerically.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot._checks import require_finite
+
+
+@dataclass(frozen=True)
+class RobotGeometry:
+    """Lengths of Fig. 1(a), in metres.
+
+    Dx: distance from the robot reference point M to the pan centre P.
+    Cx, Cy: coordinates of the camera centre C along x_P and y_P.
+    camera_height: height of C above the floor (the camera moves in a horizontal plane).
+    """
+
+    Dx: float = 0.1
+    Cx: float = 0.05
+    Cy: float = 0.02
+    camera_height: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("Dx", "Cx", "Cy", "camera_height"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float, np.floating, np.integer)) or not np.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {name} = {value!r}")
+            object.__setattr__(self, name, float(value))
+
+
+#: The robot of the paper-sim scenario (the paper does not give these values).
+PAPER_SIM_GEOMETRY = RobotGeometry(Dx=0.1, Cx=0.05, Cy=0.02)
+
+
+def reduced_jacobian(theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> np.ndarray:
+    """Reduced robot Jacobian ``J_r(theta)`` of eq. (1); shape ``theta.shape + (3, 3)``.
+
+    Rows give ``(V_yC, V_zC, Omega_xC)``, columns multiply ``(v, omega, varpi)``.
+    """
+    theta = require_finite("theta", theta)
+    c, s = np.cos(theta), np.sin(theta)
+    one = np.ones_like(theta)
+    zero = np.zeros_like(theta)
+    Dx, Cx, Cy = geometry.Dx, geometry.Cx, geometry.Cy
+    rows = [
+        [-s, Dx * c + Cx, Cx * one],
+        [c, Dx * s - Cy, -Cy * one],
+        [zero, -one, -one],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def reduced_jacobian_inverse(theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> np.ndarray:
+    """Closed-form inverse of ``J_r(theta)`` of eq. (1), used by eq. (8).
+
+    ``det J_r = D_x`` for every pan angle, so the inverse exists iff
+    ``D_x != 0``; with ``D_x = 0`` the cart cannot produce a lateral camera
+    velocity independently of its rotation, and visual servoing of eq. (8)
+    is undefined.
+    """
+    if geometry.Dx == 0.0:
+        raise ValueError("Dx must be nonzero for J_r to be invertible (det J_r = Dx), got Dx = 0.0")
+    theta = require_finite("theta", theta)
+    c, s = np.cos(theta), np.sin(theta)
+    Dx, Cx, Cy = geometry.Dx, geometry.Cx, geometry.Cy
+    # adj(J_r) / det(J_r), cofactors worked out by hand; J_r @ inverse = I is tested.
+    inv = np.empty(np.shape(theta) + (3, 3))
+    inv[..., 0, 0] = -Dx * s
+    inv[..., 0, 1] = Dx * c
+    inv[..., 0, 2] = -Dx * (Cy * c + Cx * s)
+    inv[..., 1, 0] = c
+    inv[..., 1, 1] = s
+    inv[..., 1, 2] = Cx * c - Cy * s
+    inv[..., 2, 0] = -c
+    inv[..., 2, 1] = -s
+    inv[..., 2, 2] = -Dx + Cy * s - Cx * c
+    return inv / Dx

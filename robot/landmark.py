@@ -1,0 +1,133 @@
+"""A landmark of n 3-D points and its projection into the paper's features ``(s, z)``.
+
+World frame: ``(x, y)`` horizontal, third coordinate the height above the
+floor. For a robot pose ``(x, y, phi)`` and pan angle ``theta``, the camera
+frame is the one of :mod:`robot.geometry` (``z_C`` along the pan direction
+``phi + theta``, ``y_C`` to its left, ``x_C`` down). A point at camera
+coordinates ``(x_c, y_c, z_c)`` has features ``X = f x_c / z_c``,
+``Y = f y_c / z_c`` and depth ``z = z_c`` (eq. (3)).
+
+Projecting after the exact motion of :mod:`robot.kinematics` is a ground
+truth for propagation that never uses eq. (4): see :func:`geometric_flow`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot._checks import require_finite, require_positive
+from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
+from robot.kinematics import move
+
+
+@dataclass(frozen=True)
+class Landmark:
+    """n >= 1 points, array of shape ``(n, 3)``: world ``x``, ``y`` and height."""
+
+    points: np.ndarray
+
+    def __post_init__(self) -> None:
+        pts = require_finite("points", self.points)
+        if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 1:
+            raise ValueError(f"points must have shape (n, 3) with n >= 1, got shape {pts.shape}")
+        pts = pts.copy()
+        pts.flags.writeable = False
+        object.__setattr__(self, "points", pts)
+
+    @property
+    def n(self) -> int:
+        return self.points.shape[0]
+
+    @classmethod
+    def grid(cls, center, width: float, height: float, rows: int, cols: int, normal_angle: float) -> "Landmark":
+        """A planar ``rows x cols`` grid on a vertical plane through ``center`` facing ``normal_angle``."""
+        center = require_finite("center", center)
+        t = np.array([-np.sin(normal_angle), np.cos(normal_angle)])
+        us = np.linspace(-0.5, 0.5, cols) * width if cols > 1 else np.zeros(1)
+        hs = np.linspace(-0.5, 0.5, rows) * height if rows > 1 else np.zeros(1)
+        pts = [[center[0] + u * t[0], center[1] + u * t[1], center[2] + h] for h in hs for u in us]
+        return cls(np.array(pts))
+
+
+def camera_frame(pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY):
+    """Camera centre ``(..., 3)`` and the horizontal axes ``z_C``, ``y_C`` ``(..., 2)`` in the world."""
+    pose = require_finite("pose", pose)
+    if pose.shape[-1] != 3:
+        raise ValueError(f"pose must have shape (..., 3) = (x, y, heading), got shape {pose.shape}")
+    theta = require_finite("theta", theta)
+    phi = pose[..., 2]
+    x_m = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    pan = phi + theta
+    z_c = np.stack([np.cos(pan), np.sin(pan)], axis=-1)
+    y_c = np.stack([-np.sin(pan), np.cos(pan)], axis=-1)
+    centre_xy = pose[..., :2] + geometry.Dx * x_m + geometry.Cx * z_c + geometry.Cy * y_c
+    centre = np.concatenate([centre_xy, np.full(centre_xy.shape[:-1] + (1,), geometry.camera_height)], axis=-1)
+    return centre, z_c, y_c
+
+
+def camera_coordinates(points, pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> np.ndarray:
+    """World points ``(n, 3)`` (or one set per pose, ``(..., n, 3)``) in the camera frame, as ``(x_c, y_c, z_c)``."""
+    points = require_finite("points", points)
+    centre, z_c, y_c = camera_frame(pose, theta, geometry)
+    d = points - centre[..., None, :]
+    x_cam = -d[..., 2]
+    y_cam = np.einsum("...nk,...k->...n", d[..., :2], y_c)
+    z_cam = np.einsum("...nk,...k->...n", d[..., :2], z_c)
+    return np.stack([x_cam, y_cam, z_cam], axis=-1)
+
+
+def project(points, pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY, f: float = 1.0):
+    """Features ``s = [X1, Y1, ..., Xn, Yn]`` ``(..., 2n)`` and depths ``z`` ``(..., n)`` of world points.
+
+    Points at or behind the camera have no projection: they raise, naming the point.
+    """
+    cam = camera_coordinates(points, pose, theta, geometry)
+    z = cam[..., 2]
+    require_positive("z (depth of the projected points)", z)
+    s = np.empty(z.shape[:-1] + (2 * z.shape[-1],))
+    s[..., 0::2] = f * cam[..., 0] / z
+    s[..., 1::2] = f * cam[..., 1] / z
+    return s, z
+
+
+def backproject(s, z, pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY, f: float = 1.0) -> np.ndarray:
+    """World points ``(..., n, 3)`` whose projection from ``(pose, theta)`` is ``(s, z)``."""
+    s, z = require_finite("s", s), require_positive("z", z)
+    centre, z_c, y_c = camera_frame(pose, theta, geometry)
+    x_cam = s[..., 0::2] * z / f
+    y_cam = s[..., 1::2] * z / f
+    xy = centre[..., None, :2] + y_cam[..., None] * y_c[..., None, :] + z[..., None] * z_c[..., None, :]
+    height = centre[..., None, 2] - x_cam
+    return np.concatenate([xy, height[..., None]], axis=-1)
+
+
+def split_psi(psi):
+    """``psi = [X1, Y1, ..., Xn, Yn, z1, ..., zn]`` into ``(s, z)``; works on a leading batch axis."""
+    psi = np.asarray(psi, dtype=float)
+    n = psi.shape[-1] // 3
+    return psi[..., : 2 * n], psi[..., 2 * n :]
+
+
+def join_psi(s, z) -> np.ndarray:
+    """Inverse of :func:`split_psi`."""
+    return np.concatenate([np.asarray(s, dtype=float), np.asarray(z, dtype=float)], axis=-1)
+
+
+def geometric_flow(psi, qdot, theta, dt, geometry: RobotGeometry = PAPER_SIM_GEOMETRY, f: float = 1.0) -> np.ndarray:
+    """Ground-truth ``psi`` after ``dt``: back-project, move the robot exactly, project again.
+
+    Independent of eq. (4)-(6): it uses only the frames of :mod:`robot.geometry`
+    and the unicycle arcs of :mod:`robot.kinematics`. The robot starts at the
+    world origin (the result does not depend on where it starts).
+    """
+    psi = require_finite("psi", psi)
+    s, z = split_psi(psi)
+    pose0 = np.zeros(psi.shape[:-1] + (3,))
+    theta = np.broadcast_to(np.asarray(theta, dtype=float), psi.shape[:-1])
+    qdot = np.broadcast_to(np.asarray(qdot, dtype=float), psi.shape[:-1] + (3,))
+    dt = np.broadcast_to(np.asarray(dt, dtype=float), psi.shape[:-1])
+    points = backproject(s, z, pose0, theta, geometry, f)
+    pose1, theta1 = move(pose0, theta, qdot, dt)
+    return join_psi(*project(points, pose1, theta1, geometry, f))
