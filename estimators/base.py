@@ -42,6 +42,7 @@ To implement a new estimator
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Mapping
 
@@ -274,6 +275,32 @@ def _per_sample(name: str, value, B: int, single: bool) -> np.ndarray:
     if not np.isfinite(out).all():
         raise _first_bad(name, arr, ~np.isfinite(arr), "finite")
     return out
+
+
+def screen_single_sample(psi, qdot, theta, dt):
+    """Cheap acceptance test for one well-formed sample, as Python floats, else ``None``.
+
+    ``None`` does not mean the input is bad: the caller then runs
+    :func:`check_inputs`, which either raises the precise error or accepts
+    (a finite input whose sum overflows, say).
+    """
+    if type(psi) is not np.ndarray or psi.ndim != 1 or psi.dtype != np.float64:
+        return None
+    lst = psi.tolist()
+    n3 = len(lst)
+    if n3 == 0 or n3 % 3:
+        return None
+    try:
+        q = qdot.tolist() if type(qdot) is np.ndarray else [float(x) for x in qdot]
+        theta, dt = float(theta), float(dt)
+    except (TypeError, ValueError):
+        return None
+    if len(q) != 3 or type(q[0]) is not float:
+        return None
+    # NaN and inf survive a sum; an overflow to inf only sends us to the full check.
+    if not (math.isfinite(sum(lst) + sum(q) + theta + dt) and dt > 0 and min(lst[2 * n3 // 3 :]) > 0):
+        return None
+    return lst, q, theta, dt
 
 
 def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:

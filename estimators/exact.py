@@ -69,7 +69,7 @@ import math
 
 import numpy as np
 
-from estimators.base import DepthCrossingError, Estimator
+from estimators.base import DepthCrossingError, Estimator, screen_single_sample
 
 _DENSE_SUBINTERVALS = 64
 
@@ -99,7 +99,7 @@ def flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, sin, cos, sinc):
     phi = w * dt
     half = 0.5 * phi
     sh = sinc(half)
-    e_re = dt * sinc(phi)  # Re of tau phi1(i omega tau)
+    e_re = dt * sh * cos(half)  # Re of tau phi1(i omega tau) = sin(phi) / omega
     e_im = dt * half * sh * sh  # Im of tau phi1(i omega tau) = (1 - cos(phi)) / omega
     c, s = cos(theta), sin(theta)
     g_re = v * c + w * Dx * s
@@ -112,91 +112,128 @@ def flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, sin, cos, sinc):
     return ca, sa, bz, by, A, (g_re * g_re + g_im * g_im) ** 0.5
 
 
-def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) -> np.ndarray:
-    """Exact ``psi(t_k + dt)`` of eq. (5)-(6) (stable form); ``psi`` ``(B, 3n)``, ``qdot`` ``(B|1, 3)``,
-    ``theta``, ``dt`` ``(B|1,)``, already validated.
+_CHUNK = 2048  # samples per block: keeps the temporaries of the batched map in cache
 
-    Raises :class:`~estimators.base.DepthCrossingError` if a depth reaches 0 within the period.
+
+def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) -> np.ndarray:
+    """Exact ``psi(t_k + dt)`` of eq. (5)-(6) in the stable form of the module docstring.
+
+    ``psi`` ``(B, 3n)``, ``qdot`` ``(B|1, 3)``, ``theta`` and ``dt`` ``(B|1,)``, already
+    validated (finite, ``z > 0``, ``dt > 0``). Raises
+    :class:`~estimators.base.DepthCrossingError` if a depth reaches 0 within the period.
     """
     B, n3 = psi.shape
     n = n3 // 3
-    if qdot.shape[0] == 1 and theta.shape[0] == 1 and dt.shape[0] == 1:
-        v, w, p = (float(q) for q in qdot[0])
-        ca, sa, bz, by, A, gnorm = flow_coefficients(
-            v, w, p, float(theta[0]), float(dt[0]), Dx, Cx, Cy, math.sin, math.cos, _sinc_scalar
-        )
-        tau = float(dt[0])
-    else:
-        ca, sa, bz, by, A, gnorm = (
-            np.broadcast_to(c, (B,))[:, None]
-            for c in flow_coefficients(
-                qdot[:, 0], qdot[:, 1], qdot[:, 2], theta, dt, Dx, Cx, Cy, np.sin, np.cos, _sinc_array
-            )
-        )
-        v, w = qdot[:, 0:1], qdot[:, 1:2]
-        tau = dt[:, None]
-    X, Y, z = psi[:, 0 : 2 * n : 2], psi[:, 1 : 2 * n : 2], psi[:, 2 * n :]
+    coeffs = flow_coefficients(
+        qdot[:, 0], qdot[:, 1], qdot[:, 2], theta, dt, Dx, Cx, Cy, np.sin, np.cos, _sinc_array
+    )
+    ca, sa, bz, by, A, gnorm = (np.broadcast_to(c, (B,))[:, None] for c in coeffs)
+    slope0 = np.abs(qdot[:, 0:1]) + np.abs(qdot[:, 1:2]) * abs(Dx) + np.abs(A) * (2 * abs(Cy) + abs(Cx) + abs(Cy))
+    slope0 = np.broadcast_to(slope0 + np.abs(A) * gnorm * np.broadcast_to(dt, (B,))[:, None], (B, 1))
+    tau = np.broadcast_to(dt, (B,))[:, None]
     out = np.empty_like(psi)
-    z1, Y1, X1 = out[:, 2 * n :], out[:, 1 : 2 * n : 2], out[:, 0 : 2 * n : 2]
-    # z1 = z (ca + sa Y / f) + bz
-    np.multiply(Y, sa / f, out=z1)
-    z1 += ca
-    z1 *= z
-    z1 += bz
-    # Y1 = f y1 / z1 with f y1 = z (ca Y - sa f) + f by
-    np.multiply(Y, ca, out=Y1)
-    Y1 -= sa * f
-    Y1 *= z
-    Y1 += f * by
-    Y1 /= z1
-    # X z is invariant over the period (x_c is constant).
-    np.multiply(X, z, out=X1)
-    X1 /= z1
-    if check_depth:
-        _check_depth_within_period(psi, out, qdot, theta, dt, Dx, Cx, Cy, f, v, w, A, gnorm, tau)
+    suspect = np.zeros(B, dtype=bool)
+    for lo in range(0, B, _CHUNK):
+        hi = min(lo + _CHUNK, B)
+        blk = slice(lo, hi)
+        p = psi[blk]
+        m = hi - lo
+        XY = p[:, : 2 * n].reshape(m, n, 2).transpose(2, 0, 1).copy()  # contiguous X and Y
+        X, Y, z = XY[0], XY[1], p[:, 2 * n :]
+        # z1 = z (ca + sa Y / f) + bz
+        z1 = Y * (sa[blk] / f)
+        z1 += ca[blk]
+        z1 *= z
+        z1 += bz[blk]
+        if check_depth:
+            # Lipschitz screen of _check_depth_within_period: |w'_k| <= z (1 + |Y| / f) + |Cx| + |Cy|.
+            radius = np.abs(Y)
+            radius *= 1.0 / f
+            radius += 1.0
+            radius *= z
+            radius *= np.abs(A[blk])
+            radius += slope0[blk]
+            radius *= tau[blk]
+            radius -= z
+            suspect[blk] = (z1 <= radius).any(axis=1)
+        # Y1 = f y1 / z1 with f y1 = z (ca Y - sa f) + f by
+        Y *= ca[blk]
+        Y -= sa[blk] * f
+        Y *= z
+        Y += f * by[blk]
+        Y /= z1
+        # X z is invariant over the period (x_c is constant).
+        X *= z
+        X /= z1
+        o = out[blk]
+        o[:, : 2 * n].reshape(m, n, 2)[...] = XY.transpose(1, 2, 0)
+        o[:, 2 * n :] = z1
+    if check_depth and suspect.any():
+        _check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, np.nonzero(suspect)[0])
     return out
 
 
-def _check_depth_within_period(psi, out, qdot, theta, dt, Dx, Cx, Cy, f, v, w, A, gnorm, tau):
-    """Prove ``z > 0`` over the period with a Lipschitz bound, or find where it fails.
+def exact_flow_single(psi: list, qdot, theta: float, dt: float, Dx, Cx, Cy, f) -> list | None:
+    """One sample of :func:`exact_flow` on Python floats (``psi`` a list of ``3n`` floats).
 
-    ``|dz/dtau| = |V_z - A y| <= |v| + |omega Dx| + |A| (2 |Cy| + |w'_k| + |g| tau)``
-    since rotation keeps ``|w'|`` and ``|phi1(i x)| <= 1``; a function with
-    that slope bound and end values ``z_a``, ``z_b`` stays above
-    ``(z_a + z_b - L h) / 2`` on an interval of length ``h``.
+    The same map, without numpy's per-call overhead, which dominates at
+    ``n = 9``. Returns ``None`` when the depth screen cannot prove ``z > 0``
+    over the period, so that the caller takes the array path, which reports it.
     """
-    n = psi.shape[1] // 3
-    z, Y, z1 = psi[:, 2 * n :], psi[:, 1 : 2 * n : 2], out[:, 2 * n :]
-    if not (z1 > 0).all():
-        return  # the end depth is reported by the base class's result check
-    radius = z * (1.0 + np.abs(Y) / f) + (abs(Cx) + abs(Cy))  # >= |w'_k| per point
-    slope = np.abs(v) + np.abs(w) * abs(Dx) + np.abs(A) * (2.0 * abs(Cy) + radius + gnorm * tau)
-    suspect = z + z1 <= slope * tau
-    if not suspect.any():
-        return
-    B = psi.shape[0]
-    rows = np.unique(np.nonzero(suspect)[0])
+    n = len(psi) // 3
+    v, w, p = qdot
+    ca, sa, bz, by, A, gnorm = flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, math.sin, math.cos, _sinc_scalar)
+    absA = abs(A)
+    slope0 = abs(v) + abs(w) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)
+    out = [0.0] * (3 * n)
+    saf, sa_f, fby = sa * f, sa / f, f * by
+    for i in range(n):
+        X, Y, z = psi[2 * i], psi[2 * i + 1], psi[2 * n + i]
+        z1 = z * (ca + sa_f * Y) + bz
+        if z + z1 <= (slope0 + absA * z * (1.0 + abs(Y) / f)) * dt or not z1 > 0:
+            return None
+        out[2 * i] = X * z / z1
+        out[2 * i + 1] = (z * (ca * Y - saf) + fby) / z1
+        out[2 * n + i] = z1
+    return out
+
+
+def _check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, rows):
+    """Decide, for the samples ``rows`` that the cheap screen could not clear, whether a depth reaches 0.
+
+    ``|dz/dtau| = |V_z - A y| <= L = |v| + |omega Dx| + |A| (2 |Cy| + |w'_k| + |g| dt)``
+    since rotation keeps ``|w'|`` and ``|phi1(i x)| <= 1``. A function with that
+    slope bound and end values ``z_a``, ``z_b`` stays above ``(z_a + z_b - L h) / 2``
+    on an interval of length ``h``: the period is cut into 64 sub-intervals and
+    a point is reported if it is sampled at ``z <= 0`` or cannot be cleared on
+    some sub-interval (it then comes within ``L dt / 128`` of the camera plane).
+    """
+    B, n3 = psi.shape
+    n = n3 // 3
+    q = np.broadcast_to(qdot, (B, 3))[rows]
+    th = np.broadcast_to(theta, (B,))[rows]
+    T = np.broadcast_to(dt, (B,))[rows]
+    p0 = psi[rows]
     K1 = _DENSE_SUBINTERVALS + 1
-    h = np.broadcast_to(dt, (B,))[rows] / _DENSE_SUBINTERVALS
+    h = T / _DENSE_SUBINTERVALS
     sub_dt = (h[:, None] * np.arange(K1)).reshape(-1)
     sub_dt[sub_dt == 0.0] = np.finfo(float).tiny  # tau = 0 is the start point itself
     zs = exact_flow(
-        np.repeat(psi[rows], K1, axis=0),
-        np.repeat(np.broadcast_to(qdot, (B, 3))[rows], K1, axis=0),
-        np.repeat(np.broadcast_to(theta, (B,))[rows], K1),
-        sub_dt,
-        Dx, Cx, Cy, f,
-        check_depth=False,
+        np.repeat(p0, K1, axis=0), np.repeat(q, K1, axis=0), np.repeat(th, K1), sub_dt, Dx, Cx, Cy, f, check_depth=False
     )[:, 2 * n :].reshape(rows.size, K1, n)
-    slope_rows = np.broadcast_to(slope, z.shape)[rows]
-    bound = zs[:, :-1] + zs[:, 1:] - slope_rows[:, None, :] * h[:, None, None]
-    crossing = ((zs <= 0).any(axis=1)) | (bound <= 0).any(axis=1)
+    z, Y = p0[:, 2 * n :], p0[:, 1 : 2 * n : 2]
+    A = q[:, 1:2] + q[:, 2:3]
+    gnorm = np.hypot(q[:, 0:1], q[:, 1:2] * Dx)
+    radius = z * (1.0 + np.abs(Y) / f) + (abs(Cx) + abs(Cy))
+    slope = np.abs(q[:, 0:1]) + np.abs(q[:, 1:2]) * abs(Dx) + np.abs(A) * (2 * abs(Cy) + radius + gnorm * T[:, None])
+    bound = zs[:, :-1] + zs[:, 1:] - slope[:, None, :] * h[:, None, None]
+    crossing = (zs <= 0).any(axis=1) | (bound <= 0).any(axis=1)
     if crossing.any():
         r, i = np.argwhere(crossing)[0]
         b = int(rows[r])
         raise DepthCrossingError(
-            f"depth of point {i} (sample {b}) reaches 0 within the period (dt = {float(h[r]) * _DENSE_SUBINTERVALS!r} s, "
-            f"z_k = {psi[b, 2 * n + i]!r}, min sampled z = {zs[r, :, i].min()!r}): "
+            f"depth of point {i} (sample {b}) reaches 0 within the period (dt = {float(T[r])!r} s, "
+            f"z_k = {p0[r, 2 * n + i]!r}, min sampled z = {zs[r, :, i].min()!r}): "
             "the point crosses the camera plane",
             rows[np.nonzero(crossing)[0]],
             np.nonzero(crossing)[1],
@@ -212,6 +249,16 @@ class ExactEstimator(Estimator):
     batched = True
     differentiable = False
     provides_covariance = False
+
+    def propagate(self, psi, qdot, theta, dt):
+        # One sample on Python floats: ~5x less overhead than the array path at n = 9.
+        args = screen_single_sample(psi, qdot, theta, dt)
+        if args is not None:
+            g = self.geometry
+            out = exact_flow_single(*args, g.Dx, g.Cx, g.Cy, self.f)
+            if out is not None:
+                return np.array(out)
+        return super().propagate(psi, qdot, theta, dt)
 
     def _propagate(self, psi, qdot, theta, dt):
         g = self.geometry

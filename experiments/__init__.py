@@ -1,0 +1,1 @@
+"""Experiments wiring the robot model, estimators and controllers, and writing results."""
