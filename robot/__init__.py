@@ -1,7 +1,7 @@
 """Robot model of Folio & Cadenat (IROS 2008): cart, pan-platform, camera and landmark geometry."""
 
 from robot.camera import PinholeCamera
-from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry, reduced_jacobian, reduced_jacobian_inverse
+from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry, reduced_jacobian, reduced_jacobian_inverse, reduced_screw
 from robot.interaction import depth_row, interaction_matrix, point_interaction_matrix, psi_dot
 from robot.kinematics import move, sinc, unicycle_arc
 from robot.landmark import (
@@ -33,6 +33,7 @@ __all__ = [
     "psi_dot",
     "reduced_jacobian",
     "reduced_jacobian_inverse",
+    "reduced_screw",
     "sinc",
     "split_psi",
     "unicycle_arc",

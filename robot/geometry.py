@@ -66,6 +66,21 @@ def reduced_jacobian(theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> np.
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
+def reduced_screw(theta, qdot, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> np.ndarray:
+    """``(V_yC, V_zC, Omega_xC) = J_r(theta) qdot`` of eq. (1), without forming ``J_r``; shape ``(..., 3)``.
+
+    ``theta`` ``(...)`` and ``qdot`` ``(..., 3)`` broadcast together.
+    """
+    qdot = np.asarray(qdot, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    v, w, p = qdot[..., 0], qdot[..., 1], qdot[..., 2]
+    c, s = np.cos(theta), np.sin(theta)
+    Dx, Cx, Cy = geometry.Dx, geometry.Cx, geometry.Cy
+    Vy = -s * v + (Dx * c + Cx) * w + Cx * p
+    Vz = c * v + (Dx * s - Cy) * w - Cy * p
+    return np.stack(np.broadcast_arrays(Vy, Vz, -(w + p)), axis=-1)
+
+
 def reduced_jacobian_inverse(theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> np.ndarray:
     """Closed-form inverse of ``J_r(theta)`` of eq. (1), used by eq. (8).
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry, reduced_jacobian
+from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry, reduced_screw
 
 
 def point_interaction_matrix(X, Y, z, f: float = 1.0) -> np.ndarray:
@@ -52,7 +52,7 @@ def psi_dot(psi, qdot, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY, f: f
     psi = np.asarray(psi, dtype=float)
     n = psi.shape[-1] // 3
     X, Y, z = psi[..., 0 : 2 * n : 2], psi[..., 1 : 2 * n : 2], psi[..., 2 * n :]
-    screw = np.einsum("...ij,...j->...i", reduced_jacobian(theta, geometry), np.asarray(qdot, dtype=float))
+    screw = reduced_screw(theta, qdot, geometry)
     Vy, Vz, Wx = (screw[..., k : k + 1] for k in range(3))
     out = np.empty(np.broadcast_shapes(psi.shape, screw.shape[:-1] + (1,)))
     out[..., 0 : 2 * n : 2] = X / z * Vz + X * Y / f * Wx

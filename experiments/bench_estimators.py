@@ -1,0 +1,108 @@
+"""Benchmark: time per ``propagate`` for every estimator at n = 9, single and batched.
+
+Side by side in one run, with ``scipy.integrate.solve_ivp`` per period (the
+tool a user would otherwise reach for) at rtol = atol = 1e-10, and each
+method's accuracy against the geometric ground truth. Run it as
+``visloss bench`` or ``python -m experiments.bench_estimators``.
+
+Timings are medians of repeated runs; on a shared machine treat them as
+orders of magnitude and compare ratios within one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import estimators
+from experiments.cases import random_state, relative_error
+from robot import geometric_flow
+
+N_POINTS = 9
+DT = 0.05
+
+
+def _median_time(fn, repeat: int, rounds: int = 5) -> float:
+    """Median seconds per call of ``fn`` over ``rounds`` rounds of ``repeat`` calls."""
+    timings = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        timings.append((time.perf_counter() - t0) / repeat)
+    return float(np.median(timings))
+
+
+def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None) -> list[dict]:
+    rng = np.random.default_rng(seed)
+    psi = random_state(rng, N_POINTS)
+    qdot, theta = np.array([0.3, 0.4, -0.2]), 0.3
+    truth = geometric_flow(psi, qdot, theta, DT)
+    P = np.array([random_state(rng, N_POINTS) for _ in range(batch)])
+    Q = np.column_stack([rng.uniform(-0.5, 0.5, batch), rng.uniform(-1, 1, batch), rng.uniform(-1, 1, batch)])
+    TH = rng.uniform(-1.2, 1.2, batch)
+
+    contenders = [(name, estimators.create(name)) for name in (names or estimators.names())]
+    contenders += [
+        ("solve_ivp DOP853 1e-10", estimators.create("scipy", method="DOP853", rtol=1e-10, atol=1e-10)),
+        ("solve_ivp RK45 1e-10", estimators.create("scipy", method="RK45", rtol=1e-10, atol=1e-10)),
+    ]
+    rows = []
+    for label, est in contenders:
+        single = _median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=20)
+        repeat = max(1, min(2000, int(0.05 / single)))
+        single = _median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=repeat)
+        # Slow methods are timed on a smaller batch (stated in the table): per-sample cost is what matters.
+        B = batch if single < 20e-6 else min(batch, 2000)
+        batched = _median_time(lambda: est.propagate(P[:B], Q[:B], TH[:B], DT), repeat=1, rounds=3) / B
+        err = relative_error(est.propagate(psi, qdot, theta, DT), truth)
+        rows.append({"estimator": label, "us_single": single * 1e6, "ns_per_sample": batched * 1e9, "B": B,
+                     "point_steps_per_s": N_POINTS / batched, "error": err})
+    return rows
+
+
+def report(rows: list[dict]) -> str:
+    base = next(r for r in rows if r["estimator"] == "exact")
+    ivp = next(r for r in rows if r["estimator"].startswith("solve_ivp DOP853"))
+    head = (f"{'estimator':<24} {'single us':>10} {'x exact':>8} {'batched ns/sample':>18} {'B':>7} "
+            f"{'point-steps/s':>14} {'x exact':>8} {'error vs truth':>15}")
+    lines = [f"n = {N_POINTS} points, dt = {DT} s", head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['estimator']:<24} {r['us_single']:>10.2f} {r['us_single'] / base['us_single']:>8.1f} "
+            f"{r['ns_per_sample']:>18.1f} {r['B']:>7d} {r['point_steps_per_s']:>14.3g} "
+            f"{r['ns_per_sample'] / base['ns_per_sample']:>8.1f} {r['error']:>15.2e}"
+        )
+    speedup = ivp["us_single"] / base["us_single"]
+    lines += [
+        "",
+        "targets:",
+        f"  exact one propagate <= 10 us:                 {base['us_single']:.2f} us",
+        f"  exact batched >= 3e7 point-steps/s:            {base['point_steps_per_s']:.3g}",
+        f"  exact >= 100x faster than solve_ivp 1e-10:     {speedup:.0f}x "
+        f"(error {base['error']:.1e} vs {ivp['error']:.1e})",
+    ]
+    return "\n".join(lines)
+
+
+def main(args=None) -> int:
+    if args is None or isinstance(args, list):
+        parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+        add_arguments(parser)
+        args = parser.parse_args(args)
+    batch = 2000 if args.quick else args.batch
+    print(report(run(batch=batch, seed=args.seed, names=args.estimators)))
+    return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--batch", type=int, default=100_000, help="batch size B (default 1e5)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--estimators", nargs="+", help="names to time (default: all registered)")
+    parser.add_argument("--quick", action="store_true", help="B = 2000, for a smoke test")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

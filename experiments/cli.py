@@ -1,0 +1,53 @@
+"""The ``visloss`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from experiments import bench_estimators
+
+    parser = argparse.ArgumentParser(prog="visloss", description="Visual features under total image loss (Folio & Cadenat, IROS 2008).")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("validate", help="every estimator against solve_ivp and the geometric ground truth")
+    p.add_argument("--cases", type=int, default=200, help="number of seeded random cases (default 200)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random cases (default 0)")
+    p.add_argument("--out", default="results/validate", help="folder for validate.json/csv and figures")
+    p.add_argument("--estimators", nargs="+", help="names to validate (default: all registered)")
+    p.add_argument("--quick", action="store_true", help="10 random cases, for a smoke test")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("bench", help="time per propagate, single and batched, next to solve_ivp")
+    bench_estimators.add_arguments(p)
+
+    sub.add_parser("estimators", help="list the registered estimators and their properties")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "validate":
+        from experiments import validate
+
+        return validate.main(args)
+    if args.command == "bench":
+        from experiments import bench_estimators
+
+        return bench_estimators.main(args)
+    if args.command == "estimators":
+        import estimators
+
+        for name in estimators.names():
+            props = estimators.get(name).properties()
+            order = "exact" if props["exact"] else (props["order"] or "adaptive")
+            flags = [k for k in ("batched", "differentiable", "provides_covariance") if props[k]]
+            print(f"{name:<10} order={order!s:<6} {' '.join(flags)}")
+        return 0
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
