@@ -156,15 +156,18 @@ class Estimator:
         :class:`DepthCrossingError` if a depth reaches 0 within the period.
         """
         psi2, qdot2, theta2, dt2, single = check_inputs(psi, qdot, theta, dt)
-        if self.batched or psi2.shape[0] == 1:
-            out = self._propagate(psi2, qdot2, theta2, dt2)
-        else:
-            out = np.concatenate(
-                [
-                    self._propagate(psi2[b : b + 1], _row(qdot2, b), _row(theta2, b), _row(dt2, b))
-                    for b in range(psi2.shape[0])
-                ]
-            )
+        # A point that reaches the camera plane divides by ~0 inside a scheme;
+        # check_result turns the non-finite or non-positive result into a clear error.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            if self.batched or psi2.shape[0] == 1:
+                out = self._propagate(psi2, qdot2, theta2, dt2)
+            else:
+                out = np.concatenate(
+                    [
+                        self._propagate(psi2[b : b + 1], _row(qdot2, b), _row(theta2, b), _row(dt2, b))
+                        for b in range(psi2.shape[0])
+                    ]
+                )
         check_result(out, psi2, qdot2, theta2, dt2)
         return out[0] if single else out
 
@@ -220,7 +223,7 @@ def _scalar(name: str, value) -> float:
 def _first_bad(name: str, arr: np.ndarray, bad: np.ndarray, rule: str) -> ValueError:
     idx = tuple(int(i) for i in np.argwhere(bad)[0])
     where = f"{name}[{', '.join(map(str, idx))}]" if idx else name
-    return ValueError(f"{name} must be {rule}, got {where} = {arr[idx]!r}")
+    return ValueError(f"{name} must be {rule}, got {where} = {float(arr[idx])!r}")
 
 
 def check_inputs(psi, qdot, theta, dt):
@@ -243,7 +246,7 @@ def check_inputs(psi, qdot, theta, dt):
     if not (z > 0).all():
         b, i = np.argwhere(~(z > 0))[0]
         where = f"z[{i}]" if single else f"z[{b}, {i}]"
-        raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {z[b, i]!r}")
+        raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {float(z[b, i])!r}")
 
     qdot = np.asarray(qdot, dtype=float)
     if qdot.shape == (3,):
@@ -315,7 +318,7 @@ def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:
     b, i = int(samples[0]), int(points[0])
     raise DepthCrossingError(
         f"depth of point {i} (sample {b}) reached 0 within the period (dt = {float(_row(dt, b)[0])!r} s, "
-        f"z_k = {psi[b, 2 * n + i]!r}): the point crossed the camera plane and has no projection",
+        f"z_k = {float(psi[b, 2 * n + i])!r}): the point crossed the camera plane and has no projection",
         samples,
         points,
     )

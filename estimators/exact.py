@@ -128,11 +128,27 @@ def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) ->
         qdot[:, 0], qdot[:, 1], qdot[:, 2], theta, dt, Dx, Cx, Cy, np.sin, np.cos, _sinc_array
     )
     ca, sa, bz, by, A, gnorm = (np.broadcast_to(c, (B,))[:, None] for c in coeffs)
-    slope0 = np.abs(qdot[:, 0:1]) + np.abs(qdot[:, 1:2]) * abs(Dx) + np.abs(A) * (2 * abs(Cy) + abs(Cx) + abs(Cy))
-    slope0 = np.broadcast_to(slope0 + np.abs(A) * gnorm * np.broadcast_to(dt, (B,))[:, None], (B, 1))
-    tau = np.broadcast_to(dt, (B,))[:, None]
+    # Depth screen (see _check_depth_within_period), rearranged as z1 > k0 + z (k1 + k2 |Y|).
+    T = np.broadcast_to(dt, (B,))[:, None]
+    absA = np.abs(A)
+    slope0 = np.abs(qdot[:, 0:1]) + np.abs(qdot[:, 1:2]) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * T)
+    k0 = np.broadcast_to(slope0 * T, (B, 1))
+    k1 = absA * T - 1.0
+    k2 = absA * T / f
     out = np.empty_like(psi)
     suspect = np.zeros(B, dtype=bool)
+    # A depth that reaches 0 divides by 0 here; it is reported below, not returned.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        _apply_map(psi, out, ca, sa, bz, by, k0, k1, k2, f, suspect if check_depth else None)
+    if check_depth and suspect.any():
+        _check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, np.nonzero(suspect)[0])
+    return out
+
+
+def _apply_map(psi, out, ca, sa, bz, by, k0, k1, k2, f, suspect):
+    """The per-point part of :func:`exact_flow`, block by block; flags samples failing the depth screen."""
+    B, n3 = psi.shape
+    n = n3 // 3
     for lo in range(0, B, _CHUNK):
         hi = min(lo + _CHUNK, B)
         blk = slice(lo, hi)
@@ -145,17 +161,13 @@ def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) ->
         z1 += ca[blk]
         z1 *= z
         z1 += bz[blk]
-        if check_depth:
-            # Lipschitz screen of _check_depth_within_period: |w'_k| <= z (1 + |Y| / f) + |Cx| + |Cy|.
-            radius = np.abs(Y)
-            radius *= 1.0 / f
-            radius += 1.0
-            radius *= z
-            radius *= np.abs(A[blk])
-            radius += slope0[blk]
-            radius *= tau[blk]
-            radius -= z
-            suspect[blk] = (z1 <= radius).any(axis=1)
+        if suspect is not None:
+            r = np.abs(Y)
+            r *= k2[blk]
+            r += k1[blk]
+            r *= z
+            r += k0[blk]
+            suspect[blk] = (z1 <= r).any(axis=1)
         # Y1 = f y1 / z1 with f y1 = z (ca Y - sa f) + f by
         Y *= ca[blk]
         Y -= sa[blk] * f
@@ -168,9 +180,6 @@ def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) ->
         o = out[blk]
         o[:, : 2 * n].reshape(m, n, 2)[...] = XY.transpose(1, 2, 0)
         o[:, 2 * n :] = z1
-    if check_depth and suspect.any():
-        _check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, np.nonzero(suspect)[0])
-    return out
 
 
 def exact_flow_single(psi: list, qdot, theta: float, dt: float, Dx, Cx, Cy, f) -> list | None:
@@ -183,18 +192,24 @@ def exact_flow_single(psi: list, qdot, theta: float, dt: float, Dx, Cx, Cy, f) -
     n = len(psi) // 3
     v, w, p = qdot
     ca, sa, bz, by, A, gnorm = flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, math.sin, math.cos, _sinc_scalar)
-    absA = abs(A)
-    slope0 = abs(v) + abs(w) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)
-    out = [0.0] * (3 * n)
+    # Depth screen of _check_depth_within_period, per point: z + z1 > (L0 + |A| z (1 + |Y| / f)) dt,
+    # rearranged as z1 > k0 + z (k1 + k2 |Y|).
+    k1 = abs(A) * dt - 1.0
+    k2 = abs(A) * dt / f
+    k0 = (abs(v) + abs(w) * abs(Dx) + abs(A) * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)) * dt
     saf, sa_f, fby = sa * f, sa / f, f * by
-    for i in range(n):
-        X, Y, z = psi[2 * i], psi[2 * i + 1], psi[2 * n + i]
+    X1s, Y1s, z1s = [], [], []
+    for X, Y, z in zip(psi[0 : 2 * n : 2], psi[1 : 2 * n : 2], psi[2 * n :]):
         z1 = z * (ca + sa_f * Y) + bz
-        if z + z1 <= (slope0 + absA * z * (1.0 + abs(Y) / f)) * dt or not z1 > 0:
+        if z1 <= k0 + z * (k1 + k2 * abs(Y)) or z1 <= 0.0:
             return None
-        out[2 * i] = X * z / z1
-        out[2 * i + 1] = (z * (ca * Y - saf) + fby) / z1
-        out[2 * n + i] = z1
+        X1s.append(X * z / z1)
+        Y1s.append((z * (ca * Y - saf) + fby) / z1)
+        z1s.append(z1)
+    out = psi[:]
+    out[0 : 2 * n : 2] = X1s
+    out[1 : 2 * n : 2] = Y1s
+    out[2 * n :] = z1s
     return out
 
 
@@ -233,7 +248,7 @@ def _check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, rows):
         b = int(rows[r])
         raise DepthCrossingError(
             f"depth of point {i} (sample {b}) reaches 0 within the period (dt = {float(T[r])!r} s, "
-            f"z_k = {p0[r, 2 * n + i]!r}, min sampled z = {zs[r, :, i].min()!r}): "
+            f"z_k = {float(p0[r, 2 * n + i])!r}, min sampled z = {float(zs[r, :, i].min())!r}): "
             "the point crosses the camera plane",
             rows[np.nonzero(crossing)[0]],
             np.nonzero(crossing)[1],

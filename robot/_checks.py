@@ -11,7 +11,7 @@ def require_finite(name: str, value) -> np.ndarray:
     if not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         where = f"{name}[{', '.join(map(str, bad))}]" if arr.ndim else name
-        raise ValueError(f"{name} must be finite, got {where} = {arr[tuple(bad)]!r}")
+        raise ValueError(f"{name} must be finite, got {where} = {float(arr[tuple(bad)])!r}")
     return arr
 
 
@@ -21,5 +21,5 @@ def require_positive(name: str, value) -> np.ndarray:
     if not (arr > 0).all():
         bad = np.argwhere(~(arr > 0))[0]
         where = f"{name}[{', '.join(map(str, bad))}]" if arr.ndim else name
-        raise ValueError(f"{name} must be > 0, got {where} = {arr[tuple(bad)]!r}")
+        raise ValueError(f"{name} must be > 0, got {where} = {float(arr[tuple(bad)])!r}")
     return arr
