@@ -44,7 +44,8 @@ def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None) -> 
     Q = np.column_stack([rng.uniform(-0.5, 0.5, batch), rng.uniform(-1, 1, batch), rng.uniform(-1, 1, batch)])
     TH = rng.uniform(-1.2, 1.2, batch)
 
-    contenders = [(name, estimators.create(name)) for name in (names or estimators.names())]
+    # The registered "scipy" estimator is the solve_ivp rows below, named by method and tolerance.
+    contenders = [(name, estimators.create(name)) for name in (names or estimators.names()) if name != "scipy"]
     contenders += [
         ("solve_ivp DOP853 1e-10", estimators.create("scipy", method="DOP853", rtol=1e-10, atol=1e-10)),
         ("solve_ivp RK45 1e-10", estimators.create("scipy", method="RK45", rtol=1e-10, atol=1e-10)),
