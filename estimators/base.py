@@ -16,7 +16,8 @@ To implement a new estimator
 1. Subclass :class:`Estimator` and set the class data: ``name``, ``order``
    (an int, or ``None`` with ``exact = True`` for a closed form),
    ``batched`` (does ``_propagate`` handle a leading batch axis natively),
-   ``differentiable`` and ``provides_covariance``.
+   ``differentiable``, ``provides_covariance`` and ``baseline`` (True only for
+   comparison baselines that do not reconstruct the motion).
 2. Implement ``_propagate(psi, qdot, theta, dt)``. It receives validated,
    2-D float arrays: ``psi`` ``(B, 3n)`` with every ``z > 0``, ``qdot``
    ``(B, 3)`` or ``(1, 3)``, ``theta`` and ``dt`` ``(B,)`` or ``(1,)``, all
@@ -112,6 +113,9 @@ class Estimator:
     batched: ClassVar[bool] = True
     differentiable: ClassVar[bool] = False
     provides_covariance: ClassVar[bool] = False
+    #: True for comparison baselines that do not reconstruct the motion (e.g. ``hold-last``):
+    #: the shared suite checks their interface, not their accuracy.
+    baseline: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -144,6 +148,7 @@ class Estimator:
             "batched": cls.batched,
             "differentiable": cls.differentiable,
             "provides_covariance": cls.provides_covariance,
+            "baseline": cls.baseline,
         }
 
     # -- the pure propagation ------------------------------------------------
@@ -304,6 +309,29 @@ def screen_single_sample(psi, qdot, theta, dt):
     if not (math.isfinite(sum(lst) + sum(q) + theta + dt) and dt > 0 and min(lst[2 * n3 // 3 :]) > 0):
         return None
     return lst, q, theta, dt
+
+
+def raise_if_depth_crossing(psi, qdot, theta, dt, geometry: RobotGeometry, f: float, cause: Exception) -> None:
+    """After a solver failure: if the true depth of some point reaches 0 within the period, report that.
+
+    Integrators of eq. (4) blow up as ``z -> 0`` (``X``, ``Y`` grow like ``1/z``)
+    and fail with their own messages; the geometric ground truth, sampled at
+    65 instants, tells whether that is the cause. Otherwise ``cause`` is re-raised.
+    """
+    from robot.landmark import geometric_depths
+
+    for b in range(psi.shape[0]):
+        T = float(_row(dt, b)[0])
+        depths = geometric_depths(psi[b], _row(qdot, b)[0], float(_row(theta, b)[0]), np.linspace(0.0, T, 65), geometry, f)
+        if (depths <= 0).any():
+            points = np.nonzero((depths <= 0).any(axis=0))[0]
+            raise DepthCrossingError(
+                f"depth of point {int(points[0])} (sample {b}) reaches 0 within the period (dt = {T!r} s): "
+                f"the point crosses the camera plane (the integrator failed: {str(cause).splitlines()[0][:120]})",
+                np.full(points.size, b),
+                points,
+            ) from cause
+    raise cause
 
 
 def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:

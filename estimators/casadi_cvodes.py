@@ -16,7 +16,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from estimators.base import Estimator
+from estimators.base import Estimator, raise_if_depth_crossing
 
 
 @lru_cache(maxsize=None)
@@ -46,7 +46,9 @@ def _integrator(n: int, Dx: float, Cx: float, Cy: float, f: float, rtol: float, 
         "reltol": rtol,
         "linear_multistep_method": "adams",
         "nonlinear_solver_iteration": "functional",
-        "max_num_steps": 100000,
+        # A point reaching the camera plane makes eq. (4) blow up: fail fast and quietly, then diagnose.
+        "max_num_steps": 20000,
+        "show_eval_warnings": False,
     }
     return ca.integrator("visloss_cvodes", "cvodes", dae, 0.0, 1.0, opts)
 
@@ -73,5 +75,8 @@ class CasadiEstimator(Estimator):
         x0 = np.concatenate([psi, np.broadcast_to(theta, (B,))[:, None]], axis=1)
         par = np.concatenate([np.broadcast_to(qdot, (B, 3)), np.broadcast_to(dt, (B,))[:, None]], axis=1)
         # CasADi evaluates column-wise: one call for the whole batch.
-        xf = F(x0=x0.T, p=par.T)["xf"]
+        try:
+            xf = F(x0=x0.T, p=par.T)["xf"]
+        except RuntimeError as exc:
+            raise_if_depth_crossing(psi, qdot, theta, dt, g, self.f, exc)
         return np.asarray(xf).T[:, :n3].copy()

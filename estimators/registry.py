@@ -27,9 +27,11 @@ _BUILTINS: dict[str, str] = {
     "abm4": "estimators.runge_kutta:AdamsBashforthMoultonEstimator",
     "casadi": "estimators.casadi_cvodes:CasadiEstimator",
     "scipy": "estimators.scipy_ivp:ScipyEstimator",
+    "hold-last": "estimators.hold_last:HoldLastEstimator",
 }
 
 _registry: dict[str, str | Callable[..., Any]] = dict(_BUILTINS)
+_plugin_names: set[str] = set()  # names that came from entry points, loaded or not
 _plugins_loaded = False
 
 
@@ -68,13 +70,15 @@ def _load_plugins() -> None:
     for ep in eps:
         if ep.name not in _registry:
             _registry[ep.name] = ep
+            _plugin_names.add(ep.name)
 
 
 def reload_plugins() -> None:
     """Read the entry-point group again (after installing a plugin in a running session)."""
     global _plugins_loaded
-    for key in [k for k, v in _registry.items() if hasattr(v, "load")]:
-        del _registry[key]
+    for key in _plugin_names:
+        _registry.pop(key, None)
+    _plugin_names.clear()
     _plugins_loaded = False
     _load_plugins()
 

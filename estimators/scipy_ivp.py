@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from estimators.base import Estimator
+from estimators.base import Estimator, raise_if_depth_crossing
 from robot.interaction import psi_dot
 
 
@@ -36,5 +36,5 @@ class ScipyEstimator(Estimator):
 
         sol = solve_ivp(rhs, (0.0, float(dt[0])), psi[0], method=self.method, rtol=self.rtol, atol=self.atol)
         if not sol.success:
-            raise RuntimeError(f"solve_ivp failed: {sol.message}")
+            raise_if_depth_crossing(psi, qdot, theta, dt, g, f, RuntimeError(f"solve_ivp failed: {sol.message}"))
         return sol.y[:, -1][None]

@@ -131,3 +131,17 @@ def geometric_flow(psi, qdot, theta, dt, geometry: RobotGeometry = PAPER_SIM_GEO
     points = backproject(s, z, pose0, theta, geometry, f)
     pose1, theta1 = move(pose0, theta, qdot, dt)
     return join_psi(*project(points, pose1, theta1, geometry, f))
+
+
+def geometric_depths(psi, qdot, theta, taus, geometry: RobotGeometry = PAPER_SIM_GEOMETRY, f: float = 1.0) -> np.ndarray:
+    """True depths ``(len(taus), n)`` of the points of one sample ``psi`` at times ``taus`` into the period.
+
+    Unlike :func:`geometric_flow` it does not project, so depths at or behind
+    the camera are returned rather than raised: it diagnoses a crossing.
+    """
+    s, z = split_psi(require_finite("psi", psi))
+    points = backproject(s, z, np.zeros(3), theta, geometry, f)
+    taus = np.asarray(taus, dtype=float)
+    poses, thetas = move(np.zeros((taus.size, 3)), np.full(taus.size, float(theta)),
+                         np.broadcast_to(np.asarray(qdot, dtype=float), (taus.size, 3)), taus)
+    return camera_coordinates(points, poses, thetas, geometry)[..., 2]

@@ -1,0 +1,105 @@
+"""Order of convergence of the schemes against the closed form, and the closed form at round-off.
+
+As diffrax's ``test_ode_order``: fit the slope of log(error) against log(number of
+sub-steps) and compare it to the declared order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import estimators
+import robot
+
+from conftest import random_case
+
+DT = 0.5  # long enough that RK4's error stays far above round-off (>= 1e-10 here)
+
+
+def _convergence_cases(count=6, seed=1234):
+    """Seeded cases in the asymptotic regime over 0.5 s: significant velocities
+    (|v| in [0.3, 0.5] m/s, |omega| in [0.5, 1] rad/s) but a camera turning by at most
+    0.3 rad (|omega + varpi| <= 0.6), points 1.5 m or more away. Faster turns with
+    large features are still pre-asymptotic at 1-2 sub-steps (slopes 2.5-3.5 for RK4)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        X, Y, z = rng.uniform(-0.4, 0.4, 4), rng.uniform(-0.4, 0.4, 4), rng.uniform(1.5, 4.0, 4)
+        psi = np.concatenate([np.column_stack([X, Y]).ravel(), z])
+        v = rng.uniform(0.3, 0.5) * rng.choice([-1, 1])
+        w = rng.uniform(0.5, 1.0) * rng.choice([-1, 1])
+        p = -w + rng.uniform(-0.6, 0.6)
+        out.append((psi, np.array([v, w, p]), rng.uniform(-np.pi / 2, np.pi / 2)))
+    return out
+
+
+CASES = _convergence_cases()
+
+
+def _slope(substeps, errors) -> float:
+    return float(-np.polyfit(np.log(substeps), np.log(errors), 1)[0])
+
+
+@pytest.mark.parametrize("case", range(len(CASES)))
+@pytest.mark.parametrize(
+    "name, substeps, order, margin",
+    [
+        # observed slopes over 30 such cases: euler 0.94 .. 1.06, rk4 3.81 .. 4.11,
+        # abm4 3.67 .. 3.86 (its RK4 start-up and corrector keep it a little under 4)
+        ("euler", (1, 2, 4, 8, 16), 1, 0.15),
+        ("rk4", (1, 2, 4, 8), 4, 0.3),
+        ("abm4", (8, 16, 32, 64), 4, 0.5),
+    ],
+)
+def test_order_of_convergence(name, substeps, order, margin, case):
+    psi, qdot, theta = CASES[case]
+    exact = estimators.create("exact").propagate(psi, qdot, theta, DT)
+    # the reference itself first: exact against the geometric flow, at round-off
+    assert np.abs(exact - robot.geometric_flow(psi, qdot, theta, DT)).max() < 1e-13
+    errors = [
+        np.abs(estimators.create(name, substeps=s).propagate(psi, qdot, theta, DT) - exact).max() for s in substeps
+    ]
+    assert min(errors) > 1e-12, errors  # still above round-off: the slope means something
+    assert all(e1 > e2 for e1, e2 in zip(errors, errors[1:])), errors  # monotone
+    assert _slope(substeps, errors) == pytest.approx(order, abs=margin), errors
+
+
+@pytest.mark.parametrize("dt", np.geomspace(1e-4, 0.5, 8))
+def test_exact_error_is_round_off_for_every_dt(dt, rng):
+    est = estimators.create("exact")
+    worst = 0.0
+    for k in range(15):
+        psi, qdot, theta, _ = random_case(rng, (1, 4, 9)[k % 3])
+        out = est.propagate(psi, qdot, theta, dt)
+        worst = max(worst, np.abs(out - robot.geometric_flow(psi, qdot, theta, dt)).max())
+    # observed 1.3e-15 for every dt (values are O(1)): 1e-13 leaves room for the
+    # reference's own round-off, none for a truncation error
+    assert worst < 1e-13
+
+
+def test_substeps_option_is_validated():
+    for name in ("euler", "rk4", "abm4"):
+        for bad in (0, -1, 1.5, True, "2"):
+            with pytest.raises(ValueError, match="substeps"):
+                estimators.create(name, substeps=bad)
+        assert estimators.create(name, substeps=3).substeps == 3
+    assert estimators.create("euler").substeps == 1
+    assert estimators.create("rk4").substeps == 1
+    assert estimators.create("abm4").substeps == 8
+
+
+def test_abm4_with_few_substeps_is_rk4(rng):
+    """With substeps <= 3 ABM4 only takes its RK4 start-up steps."""
+    psi, qdot, theta, dt = random_case(rng, 4)
+    for s in (1, 2, 3):
+        np.testing.assert_array_equal(
+            estimators.create("abm4", substeps=s).propagate(psi, qdot, theta, dt),
+            estimators.create("rk4", substeps=s).propagate(psi, qdot, theta, dt),
+        )
+
+
+def test_euler_one_step_is_psi_plus_dt_psi_dot(rng):
+    psi, qdot, theta, dt = random_case(rng, 4)
+    want = psi + dt * robot.psi_dot(psi, qdot, theta)
+    np.testing.assert_allclose(estimators.create("euler").propagate(psi, qdot, theta, dt), want, rtol=0, atol=1e-15)
