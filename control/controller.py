@@ -1,0 +1,181 @@
+"""The paper's switching controller: eqs. (7)-(14) around any estimator.
+
+The controller owns an estimator (by registered name or instance) and uses it
+only through the :mod:`estimators` interface: ``reset``/``update`` while
+features are seen, ``predict`` with the encoder velocities after each period.
+Its state (:class:`ControllerState`) is a small frozen object passed in and
+returned, so a run can be replayed or branched.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+import estimators as _estimators
+from control.avoidance import (
+    avoidance_velocity,
+    base_avoidance_velocity,
+    force_direction,
+    pan_tracking_velocity,
+    repulsive_force,
+)
+from control.risk import Envelopes, HeldRisk, hold_and_release, mu_coll as mu_coll_raw, mu_occ as mu_occ_raw
+from control.visual_servoing import blend_visual_servoing, desired_interaction_pinv, visual_servoing_velocity
+from estimators.base import EstimatorState, Measurement
+from robot.geometry import RobotGeometry
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Gains, envelopes and limits (the paper gives none of the gains; these are our defaults)."""
+
+    lambda_vs: float = 0.5
+    lambda_gc: float = 2.0
+    k1: float = 0.1
+    k2: float = 1.0
+    kv: float = 0.5
+    kw: float = 0.15
+    collision: Envelopes = field(default_factory=lambda: Envelopes(0.30, 0.45, 0.60, "d"))
+    occlusion: Envelopes = field(default_factory=lambda: Envelopes(20.0, 60.0, 100.0, "D"))
+    tau_release: float = 0.5
+    release_cos: float = 0.3
+    v_max: float = 0.5
+    w_max: float = 1.0
+    varpi_max: float = 1.5
+    pan_guard: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("lambda_vs", "lambda_gc", "k1", "k2", "kv", "kw", "tau_release", "v_max", "w_max", "varpi_max", "pan_guard"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {name} = {value!r}")
+        if not -1.0 <= self.release_cos < 1.0:
+            raise ValueError(f"release_cos must be in [-1, 1), got release_cos = {self.release_cos!r}")
+
+    @property
+    def limits(self) -> np.ndarray:
+        return np.array([self.v_max, self.w_max, self.varpi_max])
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    estimate: EstimatorState | None = None
+    mu_coll: HeldRisk = HeldRisk()
+    mu_occ: HeldRisk = HeldRisk()
+    sense: int = 0  # rotation sense round the obstacle, chosen when the avoidance engages
+
+
+@dataclass(frozen=True)
+class SensorInput:
+    """What the controller reads in one period."""
+
+    s: np.ndarray  # measured features (2n,), meaningful where visible
+    visible: np.ndarray  # (n,) bool
+    depth: np.ndarray | None  # depths given to the estimator while visible (the paper: known)
+    d_coll: float
+    alpha: float
+    d_occ: float
+    theta: float  # measured pan angle
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    command: np.ndarray  # saturated (v, omega, varpi)
+    unsaturated: np.ndarray
+    saturated: np.ndarray  # (3,) bool
+    mu_coll: float
+    mu_occ: float
+    q_vs: np.ndarray
+    q_coll: np.ndarray
+    pan_guarded: bool
+
+
+class SwitchingController:
+    """Eq. (14) with eqs. (9) and (13), fed by an estimator through its interface."""
+
+    def __init__(self, estimator, s_star, z_star, geometry: RobotGeometry, f: float = 1.0,
+                 params: ControlParams | None = None):
+        self.estimator = _estimators.create(estimator, geometry=geometry, f=f) if isinstance(estimator, str) else estimator
+        self.geometry, self.f = geometry, float(f)
+        self.params = params or ControlParams()
+        self.s_star = np.asarray(s_star, dtype=float)
+        self.z_star = np.asarray(z_star, dtype=float)
+        if self.s_star.shape != (2 * self.z_star.size,):
+            raise ValueError(f"s_star must have shape ({2 * self.z_star.size},), got shape {self.s_star.shape}")
+        self.L_star_pinv = desired_interaction_pinv(self.s_star, self.z_star, self.f)
+        self.Y_gc_star = float(self.s_star[1::2].mean())
+
+    def initial_state(self) -> ControllerState:
+        return ControllerState()
+
+    def command(self, state: ControllerState, sensors: SensorInput, dt: float) -> tuple[ControlOutput, ControllerState]:
+        """Velocity to apply over the next period, and the updated state."""
+        p, est = self.params, self.estimator
+        meas = Measurement(s=sensors.s, visible=sensors.visible, z=sensors.depth)
+        if state.estimate is None:
+            if not np.all(sensors.visible):
+                raise ValueError("every landmark point must be visible at the start of the task (the paper's first hypothesis)")
+            estimate = est.reset(meas)
+        elif np.any(sensors.visible):
+            estimate = est.update(state.estimate, meas)
+        else:
+            estimate = state.estimate
+        n = self.z_star.size
+        s_tilde, z_tilde = estimate.psi[: 2 * n], estimate.psi[2 * n :]
+        available = bool(np.all(sensors.visible))
+        theta = sensors.theta
+
+        # eq. (9): total or partial loss forces mu_occ = 1
+        raw_occ = mu_occ_raw(sensors.d_occ, p.occlusion) if available else 1.0
+        held_occ = hold_and_release(state.mu_occ, raw_occ, available and sensors.d_occ > p.occlusion.plus, dt, p.tau_release)
+        m_occ = held_occ.value
+        q_est = visual_servoing_velocity(s_tilde, self.s_star, self.L_star_pinv, theta, self.geometry, p.lambda_vs)
+        q_meas = (visual_servoing_velocity(sensors.s, self.s_star, self.L_star_pinv, theta, self.geometry, p.lambda_vs)
+                  if available else q_est)
+        q_vs = blend_visual_servoing(q_meas, q_est, m_occ)
+
+        # eqs. (10)-(13)
+        env = p.collision
+        near = math.isfinite(sensors.d_coll) and sensors.d_coll < env.plus
+        sense = state.sense
+        q_coll, guarded = np.zeros(3), False
+        if near:
+            if sense == 0:
+                sense = self._choose_sense(sensors.alpha, theta)
+            F = repulsive_force(sensors.d_coll, env.plus, p.k1, p.k2)
+            beta = force_direction(sensors.alpha, sensors.d_coll, env.zero, sense)
+            q_mb = base_avoidance_velocity(F, beta, p.kv, p.kw, self.geometry.Dx)
+            z_gc = float(np.mean(z_tilde))
+            pan_est, g1 = pan_tracking_velocity(float(s_tilde[1::2].mean()), self.Y_gc_star, z_gc, q_mb, theta,
+                                                self.geometry, self.f, p.lambda_gc, p.pan_guard)
+            pan_meas, g2 = (pan_tracking_velocity(float(sensors.s[1::2].mean()), self.Y_gc_star, z_gc, q_mb, theta,
+                                                  self.geometry, self.f, p.lambda_gc, p.pan_guard)
+                            if available else (pan_est, g1))
+            guarded = g1 or g2
+            q_coll = avoidance_velocity(q_mb[0], q_mb[1], pan_meas, pan_est, m_occ)
+        raw_coll = mu_coll_raw(sensors.d_coll, env) if math.isfinite(sensors.d_coll) else 0.0
+        # Release once outside xi_0 with the landmark (where the camera looks) on the far side of the
+        # obstacle's normal: the obstacle no longer stands between the robot and its goal.
+        clear = near and math.cos(theta - (sensors.alpha + math.pi / 2)) >= p.release_cos
+        release = (not near) or (sensors.d_coll >= env.zero and clear)
+        held_coll = hold_and_release(state.mu_coll, raw_coll, release, dt, p.tau_release)
+        if not held_coll.engaged and held_coll.value == 0.0:
+            sense = 0
+        m_coll = held_coll.value
+
+        q = (1.0 - m_coll) * q_vs + m_coll * q_coll  # eq. (14)
+        command = np.clip(q, -p.limits, p.limits)
+        out = ControlOutput(command, q, np.abs(q) > p.limits, m_coll, m_occ, q_vs, q_coll, guarded)
+        return out, replace(state, estimate=estimate, mu_coll=held_coll, mu_occ=held_occ, sense=sense)
+
+    def propagate(self, state: ControllerState, qdot_measured, theta_measured: float, dt: float) -> ControllerState:
+        """Advance the estimate over the period with the encoders' velocities (eq. 5)."""
+        return replace(state, estimate=self.estimator.predict(state.estimate, qdot_measured, theta_measured, dt))
+
+    @staticmethod
+    def _choose_sense(alpha: float, theta: float) -> int:
+        """Go round the obstacle on the landmark's side: the tangent nearer the camera's direction ``theta``."""
+        return 1 if math.cos(alpha - theta) >= 0 else -1

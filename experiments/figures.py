@@ -1,0 +1,149 @@
+"""Figures of a closed-loop run, in the spirit of Fig. 3 of the paper (PNG and PDF)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from experiments.closed_loop import RunLog, estimation_errors, loss_windows
+from experiments.scenario import Scenario
+from robot.world import CircularObstacle, Wall
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _shade_losses(ax, log: RunLog, T: float) -> None:
+    for start, length in loss_windows(log["visible"]):
+        ax.axvspan(start * T, (start + length) * T, color="0.85", zorder=0, lw=0)
+
+
+def draw_map(ax, scenario: Scenario, envelopes: bool = True) -> None:
+    """Obstacles (with the envelopes ``xi_-``, ``xi_0``, ``xi_+``) and the landmark, in the floor plane."""
+    env = scenario.control.collision
+    r = scenario.limits.radius
+    for ob in scenario.world.obstacles:
+        if isinstance(ob, Wall):
+            (x0, y0), (x1, y1) = ob.start, ob.end
+            ax.plot([x0, x1], [y0, y1], color="k", lw=3, solid_capstyle="butt")
+            if envelopes:
+                d = np.array([x1 - x0, y1 - y0]) / np.hypot(x1 - x0, y1 - y0)
+                nrm = np.array([-d[1], d[0]])
+                t = np.linspace(0, 2 * np.pi, 120)
+                for dist, style in ((env.minus, ":"), (env.zero, "--"), (env.plus, ":")):
+                    rr = dist + r  # envelopes of the robot's centre
+                    a, b = np.array([x0, y0]), np.array([x1, y1])
+                    side = [a + rr * nrm, b + rr * nrm]
+                    other = [b - rr * nrm, a - rr * nrm]
+                    ang = np.arctan2(nrm[1], nrm[0])
+                    capb = b[:, None] + rr * np.array([np.cos(ang - t / 2), np.sin(ang - t / 2)])
+                    capa = a[:, None] + rr * np.array([np.cos(ang + np.pi - t / 2), np.sin(ang + np.pi - t / 2)])
+                    pts = np.column_stack([np.array(side).T, capb, np.array(other).T, capa, side[0][:, None]])
+                    ax.plot(*pts, style, color="tab:red", lw=0.8)
+        elif isinstance(ob, CircularObstacle):
+            ax.add_patch(__import__("matplotlib.patches", fromlist=["Circle"]).Circle(ob.center, ob.radius, color="0.3"))
+            if envelopes:
+                for dist, style in ((env.minus, ":"), (env.zero, "--"), (env.plus, ":")):
+                    t = np.linspace(0, 2 * np.pi, 120)
+                    rr = ob.radius + dist + r
+                    ax.plot(ob.center[0] + rr * np.cos(t), ob.center[1] + rr * np.sin(t), style, color="tab:red", lw=0.8)
+    pts = scenario.landmark.points
+    ax.plot(pts[:, 0], pts[:, 1], "s", color="tab:green", ms=4, label="landmark")
+
+
+def trajectory_figure(log: RunLog, scenario: Scenario, ax=None, label: str | None = None, every: int = 40):
+    """The robot's path with the camera's heading at intervals (arrows)."""
+    plt = _pyplot()
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7, 5))
+        draw_map(ax, scenario)
+    pose, theta = log["pose"], log["theta"]
+    (line,) = ax.plot(pose[:, 0], pose[:, 1], lw=1.5, label=label or log.estimator)
+    for k in range(0, len(pose), every):
+        pan = pose[k, 2] + theta[k]
+        ax.arrow(pose[k, 0], pose[k, 1], 0.3 * np.cos(pan), 0.3 * np.sin(pan), width=0.005, color=line.get_color(), alpha=0.6)
+    lost = ~log["visible"].all(axis=1)
+    ax.plot(pose[lost, 0], pose[lost, 1], ".", ms=2, color="tab:orange", label="image lost" if fig else None)
+    ax.plot(*scenario.goal_pose[:2], "*", color="k", ms=10, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def run_figures(log: RunLog, scenario: Scenario, out: Path) -> list[Path]:
+    """Trajectory, image-plane features, velocities, risk parameters and estimation errors."""
+    plt = _pyplot()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    T, px = scenario.sample_period, scenario.camera.camera.pixels_per_unit
+    t = log["t"]
+    paths = []
+
+    def save(fig, stem):
+        fig.tight_layout()
+        for ext in ("png", "pdf"):
+            path = out / f"{stem}.{ext}"
+            fig.savefig(path, dpi=120)
+            paths.append(path)
+        plt.close(fig)
+
+    save(trajectory_figure(log, scenario), "trajectory")
+
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    cam = scenario.camera.camera
+    pix = cam.to_pixels(log["s"])
+    s_star = cam.to_pixels(scenario.desired_features()[0])
+    for i in range(pix.shape[1]):
+        ax.plot(pix[:, i, 0], pix[:, i, 1], lw=0.8, color="tab:blue")
+    est = cam.to_pixels(log["s_est"])
+    lost = ~log["visible"].all(axis=1)
+    for i in range(est.shape[1]):
+        ax.plot(est[lost, i, 0], est[lost, i, 1], ".", ms=1.5, color="tab:orange")
+    ax.plot(s_star[:, 0], s_star[:, 1], "k+", ms=8, label="s*")
+    ax.plot(pix[0, :, 0], pix[0, :, 1], "o", mfc="none", color="tab:blue", label="start")
+    ax.set_xlim(0, cam.width)
+    ax.set_ylim(cam.height, 0)
+    ax.set_xlabel("column [px]")
+    ax.set_ylabel("row [px]")
+    ax.set_title("features in the image (orange: reconstructed while lost)")
+    ax.legend(fontsize=8)
+    save(fig, "image_plane")
+
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    for j, (name, unit) in enumerate((("v", "m/s"), ("omega", "rad/s"), ("varpi", "rad/s"))):
+        axes[j].plot(t, log["q_cmd"][:, j], label="commanded")
+        axes[j].plot(t, log["q_applied"][:, j], "--", label="applied")
+        axes[j].set_ylabel(f"{name} [{unit}]")
+        _shade_losses(axes[j], log, T)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    save(fig, "velocities")
+
+    fig, ax = plt.subplots(figsize=(7, 3))
+    ax.plot(t, log["mu_coll"], label="mu_coll")
+    ax.plot(t, log["mu_occ"], label="mu_occ")
+    _shade_losses(ax, log, T)
+    ax.set_xlabel("t [s]")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend(fontsize=8)
+    save(fig, "risk")
+
+    s_err, z_err = estimation_errors(log, px)
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    for ax, err, lab in ((axes[0], s_err, "||s - s~|| [px]"), (axes[1], z_err, "||z - z~|| [m]")):
+        ax.semilogy(t, np.maximum(err, 1e-17))
+        ax.set_ylabel(lab)
+        _shade_losses(ax, log, T)
+    axes[-1].set_xlabel("t [s] (shaded: image not fully available)")
+    save(fig, "estimation_error")
+    return paths

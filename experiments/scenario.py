@@ -1,0 +1,260 @@
+"""Scenarios: everything a closed-loop run needs, read from a TOML file and checked before anything runs.
+
+A scenario file has top-level keys ``name``, ``seed``, ``sample_period``,
+``max_steps``, ``success_threshold_px`` and ``depth`` (where the estimator's
+depths come from while the landmark is seen; ``"oracle"``: the simulator's
+true depth, the paper's assumption), and the tables ``[robot]``,
+``[camera]``, ``[landmark]``, ``[start]``, ``[goal]``, ``[sonar]``,
+``[encoders]``, ``[control]`` and the arrays of tables ``[[walls]]``,
+``[[circles]]``, ``[[failures]]``. ``experiments/scenarios/*.toml`` are
+the built-in ones; any field left out takes the default of the dataclass
+it fills. A wrong or unknown field is reported with its name and the
+expected type before anything runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.controller import ControlParams
+from control.risk import Envelopes
+from robot.camera import PinholeCamera
+from robot.encoders import EncoderModel
+from robot.geometry import RobotGeometry
+from robot.landmark import Landmark, camera_coordinates
+from robot.platform import PlatformLimits
+from robot.sonar import SonarRing
+from robot.vision import CameraSensor, ImageFailure
+from robot.world import CircularObstacle, Wall, World
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+DEPTH_SOURCES = ("oracle",)
+
+
+class ScenarioError(ValueError):
+    """A scenario field is missing, unknown, of the wrong type or out of range."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    seed: int
+    sample_period: float
+    max_steps: int
+    success_threshold_px: float
+    depth: str
+    geometry: RobotGeometry
+    limits: PlatformLimits
+    camera: CameraSensor
+    landmark: Landmark
+    start_pose: np.ndarray
+    start_pan: float
+    goal_pose: np.ndarray
+    goal_pan: float
+    world: World
+    sonar: SonarRing
+    encoders: EncoderModel
+    control: ControlParams
+    source: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def f(self) -> float:
+        return self.camera.camera.f
+
+    def desired_features(self) -> tuple[np.ndarray, np.ndarray]:
+        """``s*`` and ``z*``: the landmark seen from the goal pose."""
+        cam = camera_coordinates(self.landmark.points, self.goal_pose, self.goal_pan, self.geometry)
+        s = np.empty(2 * self.landmark.n)
+        s[0::2], s[1::2] = self.f * cam[:, 0] / cam[:, 2], self.f * cam[:, 1] / cam[:, 2]
+        return s, cam[:, 2]
+
+
+def available() -> list[str]:
+    """Names of the built-in scenarios."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def load(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name, or a user's TOML file by path."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = SCENARIO_DIR / f"{name_or_path}.toml"
+        if not path.exists():
+            raise ScenarioError(f"unknown scenario {str(name_or_path)!r}; built-in: {', '.join(available())}")
+    if not path.exists():
+        raise ScenarioError(f"scenario file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return from_dict(data)
+
+
+def _coerce(where: str, value: Any, kind) -> Any:
+    origin = typing.get_origin(kind)
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{where} must be an integer, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{where} must be a string, got {value!r}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(kind)
+        if not isinstance(value, list) or len(value) != len(args):
+            raise ScenarioError(f"{where} must be a list of {len(args)} numbers, got {value!r}")
+        return tuple(_coerce(f"{where}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args)))
+    return value
+
+
+def _build(cls, where: str, data: dict, renames: dict[str, str] | None = None, skip: tuple[str, ...] = ()):
+    """Instantiate the dataclass ``cls`` from a TOML table, naming any bad field."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"[{where}] must be a table, got {data!r}")
+    renames = renames or {}
+    hints = typing.get_type_hints(cls)
+    fields = {f.name for f in dataclasses.fields(cls) if f.init} - set(skip)
+    kwargs = {}
+    for key, value in data.items():
+        target = renames.get(key, key)
+        if target not in fields:
+            valid = sorted(set(renames) | (fields - set(renames.values())))
+            raise ScenarioError(f"[{where}] has no field {key!r}; valid fields: {', '.join(valid)}")
+        kwargs[target] = _coerce(f"{where}.{key}", value, hints[target])
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:
+        raise ScenarioError(f"[{where}]: {exc}") from None
+
+
+def _vector(where: str, value, size: int) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != size or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise ScenarioError(f"{where} must be a list of {size} numbers, got {value!r}")
+    return np.array(value, dtype=float)
+
+
+_TOP = {"name": str, "seed": int, "sample_period": float, "max_steps": int, "success_threshold_px": float, "depth": str}
+_TABLES = ("robot", "camera", "landmark", "start", "goal", "sonar", "encoders", "control", "walls", "circles", "failures")
+
+
+def from_dict(data: dict) -> Scenario:
+    """Build and check a :class:`Scenario` from a parsed TOML document."""
+    for key in data:
+        if key not in _TOP and key not in _TABLES:
+            raise ScenarioError(f"unknown scenario field {key!r}; valid: {', '.join(list(_TOP) + list(_TABLES))}")
+    top = {}
+    defaults = {"seed": 0, "success_threshold_px": 1.0, "depth": "oracle"}
+    for key, kind in _TOP.items():
+        if key not in data:
+            if key in defaults:
+                top[key] = defaults[key]
+                continue
+            raise ScenarioError(f"scenario field {key!r} is missing (expected {kind.__name__})")
+        top[key] = _coerce(key, data[key], kind)
+    if not top["sample_period"] > 0:
+        raise ScenarioError(f"sample_period must be > 0 seconds, got {top['sample_period']!r}")
+    if top["max_steps"] < 1:
+        raise ScenarioError(f"max_steps must be >= 1, got {top['max_steps']!r}")
+    if top["depth"] not in DEPTH_SOURCES:
+        raise ScenarioError(f"depth must be one of {', '.join(DEPTH_SOURCES)}, got {top['depth']!r}")
+
+    robot = dict(data.get("robot", {}))
+    geometry = _build(RobotGeometry, "robot", {k: robot.pop(k) for k in ("Dx", "Cx", "Cy", "camera_height") if k in robot})
+    limits = _build(PlatformLimits, "robot", robot)
+
+    cam = dict(data.get("camera", {}))
+    noise = cam.pop("feature_noise_px", 0.0)
+    camera = CameraSensor(_build(PinholeCamera, "camera", cam), _coerce("camera.feature_noise_px", noise, float),
+                          tuple(_build(ImageFailure, f"failures[{i}]", fl) for i, fl in enumerate(data.get("failures", []))))
+
+    lm = dict(data.get("landmark", {}))
+    if "points" in lm:
+        pts = lm.pop("points")
+        if lm:
+            raise ScenarioError(f"[landmark] with points takes no other field, got {', '.join(lm)}")
+        landmark = Landmark(np.array([_vector(f"landmark.points[{i}]", p, 3) for i, p in enumerate(pts)]))
+    else:
+        need = {"center": None, "width": float, "height": float, "rows": int, "cols": int, "normal_angle": float}
+        for key in lm:
+            if key not in need:
+                raise ScenarioError(f"[landmark] has no field {key!r}; valid fields: points, {', '.join(need)}")
+        missing = [k for k in need if k not in lm]
+        if missing:
+            raise ScenarioError(f"[landmark] is missing {', '.join(missing)}")
+        landmark = Landmark.grid(_vector("landmark.center", lm["center"], 3),
+                                 *(_coerce(f"landmark.{k}", lm[k], need[k]) for k in ("width", "height", "rows", "cols", "normal_angle")))
+
+    poses = {}
+    for table in ("start", "goal"):
+        t = data.get(table)
+        if not isinstance(t, dict) or set(t) != {"pose", "pan"}:
+            raise ScenarioError(f"[{table}] must have exactly the fields pose = [x, y, heading] and pan, got {t!r}")
+        poses[table] = (_vector(f"{table}.pose", t["pose"], 3), _coerce(f"{table}.pan", t["pan"], float))
+
+    walls = tuple(_build(Wall, f"walls[{i}]", w) for i, w in enumerate(data.get("walls", [])))
+    circles = tuple(_build(CircularObstacle, f"circles[{i}]", c) for i, c in enumerate(data.get("circles", [])))
+    world = World(walls + circles)
+
+    sonar = dict(data.get("sonar", {}))
+    if "beam_half_angle_deg" in sonar:
+        sonar["beam_half_angle"] = math.radians(_coerce("sonar.beam_half_angle_deg", sonar.pop("beam_half_angle_deg"), float))
+    sonar = _build(SonarRing, "sonar", sonar)
+    encoders = _build(EncoderModel, "encoders", data.get("encoders", {}))
+
+    ctl = dict(data.get("control", {}))
+    env = {}
+    for name, keys in (("collision", ("d_minus", "d0", "d_plus")), ("occlusion", ("D_minus", "D0", "D_plus"))):
+        given = [k for k in keys if k in ctl]
+        if given:
+            if len(given) != 3:
+                raise ScenarioError(f"[control] needs all of {', '.join(keys)} together, got {', '.join(given)}")
+            vals = [_coerce(f"control.{k}", ctl.pop(k), float) for k in keys]
+            try:
+                env[name] = Envelopes(*vals, name=keys[0][0])
+            except ValueError as exc:
+                raise ScenarioError(f"[control]: {exc}") from None
+    control = _build(ControlParams, "control", ctl, skip=("collision", "occlusion"))
+    if env:
+        control = dataclasses.replace(control, **env)
+
+    scenario = Scenario(
+        name=top["name"], seed=top["seed"], sample_period=top["sample_period"], max_steps=top["max_steps"],
+        success_threshold_px=top["success_threshold_px"], depth=top["depth"], geometry=geometry, limits=limits,
+        camera=camera, landmark=landmark, start_pose=poses["start"][0], start_pan=poses["start"][1],
+        goal_pose=poses["goal"][0], goal_pan=poses["goal"][1], world=world, sonar=sonar, encoders=encoders,
+        control=control, source=data,
+    )
+    check(scenario)
+    return scenario
+
+
+def check(scenario: Scenario) -> None:
+    """Reject scenarios that cannot run: robot in an obstacle, landmark behind the camera, ..."""
+    clearance = scenario.world.clearance(scenario.start_pose[:2], scenario.limits.radius)
+    if clearance <= 0:
+        raise ScenarioError(f"start.pose puts the robot inside an obstacle (clearance {clearance:.3f} m)")
+    for table, pose, pan in (("start", scenario.start_pose, scenario.start_pan), ("goal", scenario.goal_pose, scenario.goal_pan)):
+        z = camera_coordinates(scenario.landmark.points, pose, pan, scenario.geometry)[:, 2]
+        if not (z > 0).all():
+            i = int(np.argmin(z))
+            raise ScenarioError(f"landmark point {i} is behind the camera at {table} (depth {z[i]:.3f} m)")
+    if scenario.geometry.Dx == 0:
+        raise ScenarioError("robot.Dx must be nonzero: J_r is singular (det J_r = Dx) and eq. (8) undefined")
+
+
+def to_config(scenario: Scenario) -> dict:
+    """The scenario as it was given (for the run's manifest)."""
+    return dict(scenario.source)

@@ -1,0 +1,87 @@
+"""Ultrasonic ring: 16 range sensors around the cylindrical robot (Super Scout II).
+
+Each sensor sits on the robot's surface at bearing ``2 pi k / 16`` from the
+heading and returns the distance to the nearest obstacle point inside its
+beam cone (the first echo, :func:`robot.world.cone_range`), or ``inf``
+beyond ``max_range``. From the readings:
+
+- ``d_coll``: the shortest range (distance from the robot's surface);
+- ``alpha``: the obstacle's orientation relative to ``x_M`` (Fig. 2(a)),
+  taken as the tangent of the nearest obstacle, oriented so that the
+  normal ``alpha + pi/2`` points from the obstacle to the robot. The hit
+  points of the sensors within ``cluster`` of the shortest range (each at
+  its cone's axis, as a real sonar reports no bearing) are fitted by a line;
+  a single hit gives the normal along that sensor's axis.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot.world import World, cone_range
+
+
+@dataclass(frozen=True)
+class SonarReading:
+    ranges: np.ndarray
+    d_coll: float
+    alpha: float  # radians, wrt x_M; nan when nothing is in range
+
+
+@dataclass(frozen=True)
+class SonarRing:
+    """16 sensors by default; ``beam_half_angle`` in radians; ``noise_std`` in metres (0: off)."""
+
+    count: int = 16
+    beam_half_angle: float = math.radians(12.5)
+    max_range: float = 3.0
+    noise_std: float = 0.0
+    cluster: float = 0.15
+
+    def __post_init__(self) -> None:
+        if self.count < 3:
+            raise ValueError(f"count must be >= 3 sensors, got count = {self.count!r}")
+        if not 0 < self.beam_half_angle < math.pi / 2:
+            raise ValueError(f"beam_half_angle must be in (0, pi/2), got {self.beam_half_angle!r}")
+        if not self.max_range > 0:
+            raise ValueError(f"max_range must be > 0, got max_range = {self.max_range!r}")
+        if self.noise_std < 0:
+            raise ValueError(f"noise_std must be >= 0, got noise_std = {self.noise_std!r}")
+
+    def bearings(self) -> np.ndarray:
+        return 2 * np.pi * np.arange(self.count) / self.count
+
+    def read(self, world: World, pose, robot_radius: float, rng: np.random.Generator | None = None) -> SonarReading:
+        x, y, phi = (float(c) for c in pose)
+        axes = phi + self.bearings()  # (count,)
+        origins = np.array([x, y]) + robot_radius * np.column_stack([np.cos(axes), np.sin(axes)])
+        ranges = np.full(self.count, np.inf)
+        for ob in world.obstacles:
+            ranges = np.minimum(ranges, cone_range(ob, origins, axes, self.beam_half_angle))
+        ranges[ranges > self.max_range] = np.inf
+        if self.noise_std > 0 and rng is not None:
+            finite = np.isfinite(ranges)
+            ranges[finite] = np.maximum(ranges[finite] + rng.normal(0.0, self.noise_std, finite.sum()), 0.0)
+        d_coll = float(ranges.min())
+        if not np.isfinite(d_coll):
+            return SonarReading(ranges, math.inf, math.nan)
+        return SonarReading(ranges, d_coll, self._alpha(ranges, d_coll, robot_radius))
+
+    def _alpha(self, ranges: np.ndarray, d_coll: float, robot_radius: float) -> float:
+        """Tangent orientation (robot frame) of the nearest obstacle from the clustered hit points."""
+        near = np.nonzero(ranges <= d_coll + self.cluster)[0]
+        b = self.bearings()[near]
+        reach = robot_radius + ranges[near]
+        pts = np.column_stack([reach * np.cos(b), reach * np.sin(b)])  # robot frame, origin at M
+        if len(near) >= 2:
+            centred = pts - pts.mean(axis=0)
+            direction = np.linalg.svd(centred, full_matrices=False)[2][0]
+            normal = np.array([-direction[1], direction[0]])
+            if normal @ (-pts.mean(axis=0)) < 0:  # point from the obstacle towards the robot
+                normal = -normal
+        else:
+            normal = -np.array([math.cos(b[0]), math.sin(b[0])])
+        return float(math.atan2(normal[1], normal[0]) - math.pi / 2)

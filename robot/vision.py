@@ -1,0 +1,149 @@
+"""What the camera delivers each period: which points are seen, where, and how close an occluder is.
+
+A point is seen when it lies in front of the camera, projects inside the
+sensor, and the segment from the camera to it crosses no obstacle at a
+height below the obstacle's top (:func:`robot.world.segment_blocked`).
+Scheduled image-processing failures (from step ``start`` for ``length``
+steps) make the whole image unavailable, as in Sec. III-E.
+
+``d_occ`` (Fig. 2(b)) is the horizontal image distance, in pixels, between
+the visible features and the nearest border of an occluding object (0 when
+they overlap, ``inf`` when no occluder is in the image). An occluder is an
+obstacle nearer than the landmark and tall enough to hide it (its top at or
+above the lowest of the camera and the landmark's points); its left and
+right borders are the image columns of its silhouette.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robot.camera import PinholeCamera
+from robot.geometry import RobotGeometry
+from robot.landmark import Landmark, camera_coordinates, camera_frame
+from robot.world import CircularObstacle, Wall, World, segment_blocked
+
+
+@dataclass(frozen=True)
+class ImageFailure:
+    """The image processing fails from ``start_step`` for ``length_steps`` periods."""
+
+    start_step: int
+    length_steps: int
+
+    def __post_init__(self) -> None:
+        if self.start_step < 0 or self.length_steps < 1:
+            raise ValueError(
+                f"an image failure needs start_step >= 0 and length_steps >= 1, got {self.start_step!r}, {self.length_steps!r}"
+            )
+
+    def covers(self, step: int) -> bool:
+        return self.start_step <= step < self.start_step + self.length_steps
+
+
+@dataclass(frozen=True)
+class Observation:
+    s_true: np.ndarray  # (2n,) exact projections
+    z_true: np.ndarray  # (n,)
+    s: np.ndarray  # (2n,) measured (noise added); meaningful where visible
+    visible: np.ndarray  # (n,) bool
+    d_occ: float  # pixels
+    failure: bool
+
+    @property
+    def image_available(self) -> bool:
+        """All points measured: the pure visual-servoing law (8) can be computed."""
+        return bool(self.visible.all())
+
+
+@dataclass(frozen=True)
+class CameraSensor:
+    camera: PinholeCamera = field(default_factory=PinholeCamera)
+    feature_noise_px: float = 0.0
+    failures: tuple[ImageFailure, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.feature_noise_px < 0:
+            raise ValueError(f"feature_noise_px must be >= 0, got feature_noise_px = {self.feature_noise_px!r}")
+
+    def observe(self, world: World, landmark: Landmark, pose, theta: float, geometry: RobotGeometry,
+                step: int, rng: np.random.Generator) -> Observation:
+        f = self.camera.f
+        cam = camera_coordinates(landmark.points, np.asarray(pose, float), theta, geometry)
+        z = cam[:, 2]
+        safe_z = np.where(z > 1e-9, z, 1e-9)
+        s_true = np.empty(2 * landmark.n)
+        s_true[0::2], s_true[1::2] = f * cam[:, 0] / safe_z, f * cam[:, 1] / safe_z
+        failure = any(fl.covers(step) for fl in self.failures)
+        centre = camera_frame(np.asarray(pose, float), theta, geometry)[0]
+        visible = (z > 0) & self.camera.in_image(s_true)
+        for i in np.nonzero(visible)[0]:
+            if any(segment_blocked(ob, centre, landmark.points[i]) for ob in world.obstacles):
+                visible[i] = False
+        if failure:
+            visible[:] = False
+        s = s_true.copy()
+        if self.feature_noise_px > 0:
+            s += rng.normal(0.0, self.feature_noise_px / self.camera.pixels_per_unit, s.shape)
+        d_occ = self.occlusion_distance(world, landmark, pose, theta, geometry, s_true, visible, z)
+        return Observation(s_true, np.where(z > 0, z, np.nan), s, visible, d_occ, failure)
+
+    def occlusion_distance(self, world, landmark, pose, theta, geometry, s_true, visible, z) -> float:
+        """``d_occ`` in pixels (module docstring); 0 if no feature is visible."""
+        if not visible.any():
+            return 0.0
+        cols = self.camera.to_pixels(s_true)[:, 0][visible]
+        lo, hi = float(cols.min()), float(cols.max())
+        lowest = min(geometry.camera_height, float(landmark.points[:, 2].min()))
+        depth = float(np.mean(z[z > 0])) if (z > 0).any() else math.inf
+        best = math.inf
+        for ob in world.obstacles:
+            if ob.height < lowest:
+                continue
+            border = self._silhouette_columns(ob, pose, theta, geometry, depth)
+            if border is None:
+                continue
+            left, right = border
+            best = min(best, max(left - hi, lo - right, 0.0))
+        return best
+
+    def _silhouette_columns(self, ob, pose, theta, geometry, depth):
+        """Pixel columns ``(left, right)`` of an obstacle nearer than ``depth``, or ``None`` if not in the image."""
+        centre, z_c, y_c = camera_frame(np.asarray(pose, float), theta, geometry)
+        if isinstance(ob, CircularObstacle):
+            d = np.array(ob.center) - centre[:2]
+            yc, zc = float(d @ y_c), float(d @ z_c)
+            dist = math.hypot(yc, zc)
+            if dist <= ob.radius or zc - ob.radius >= depth:
+                return None
+            gamma, delta = math.atan2(yc, zc), math.asin(ob.radius / dist)
+            angles = [gamma - delta, gamma + delta]
+        elif isinstance(ob, Wall):
+            pts = []
+            for p in (ob.start, ob.end):
+                d = np.array(p) - centre[:2]
+                pts.append((float(d @ y_c), float(d @ z_c)))
+            (y0, z0), (y1, z1) = pts
+            eps = 1e-3
+            if z0 < eps and z1 < eps:
+                return None
+            if z0 < eps or z1 < eps:  # clip the part behind the camera
+                t = (eps - z0) / (z1 - z0)
+                yc_, zc_ = y0 + t * (y1 - y0), eps
+                (y0, z0) = (yc_, zc_) if z0 < eps else (y0, z0)
+                (y1, z1) = (yc_, zc_) if z1 < eps else (y1, z1)
+            if min(z0, z1) >= depth:
+                return None
+            angles = [math.atan2(y0, z0), math.atan2(y1, z1)]
+        else:
+            return None
+        half = math.pi / 2 - 1e-6
+        angles = [min(max(a, -half), half) for a in angles]
+        k = self.camera.pixels_per_unit * self.camera.f
+        cols = sorted(0.5 * self.camera.width - k * math.tan(a) for a in angles)
+        if cols[1] < 0 or cols[0] > self.camera.width:
+            return None
+        return cols[0], cols[1]
