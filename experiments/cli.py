@@ -24,6 +24,15 @@ def build_parser() -> argparse.ArgumentParser:
     bench_estimators.add_arguments(p)
 
     sub.add_parser("estimators", help="list the registered estimators and their properties")
+
+    p = sub.add_parser("run", help="one closed-loop run of a scenario: log, metrics.json and figures")
+    p.add_argument("scenario", help="a built-in scenario name (see `visloss scenarios`) or a TOML file")
+    p.add_argument("--estimator", default="exact", help="registered estimator name (default exact)")
+    p.add_argument("--out", default=None, help="output folder (default results/run-<scenario>-<estimator>)")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+
+    sub.add_parser("scenarios", help="list the built-in scenarios")
     return parser
 
 
@@ -37,6 +46,16 @@ def main(argv: list[str] | None = None) -> int:
         from experiments import bench_estimators
 
         return bench_estimators.main(args)
+    if args.command == "run":
+        from experiments import run_cli
+
+        return run_cli.main(args)
+    if args.command == "scenarios":
+        from experiments import scenario
+
+        for name in scenario.available():
+            print(f"{name:<12} {scenario.SCENARIO_DIR / (name + '.toml')}")
+        return 0
     if args.command == "estimators":
         import estimators
 

@@ -58,12 +58,16 @@ def camera_frame(pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY):
         raise ValueError(f"pose must have shape (..., 3) = (x, y, heading), got shape {pose.shape}")
     theta = require_finite("theta", theta)
     phi = pose[..., 2]
-    x_m = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
     pan = phi + theta
-    z_c = np.stack([np.cos(pan), np.sin(pan)], axis=-1)
-    y_c = np.stack([-np.sin(pan), np.cos(pan)], axis=-1)
-    centre_xy = pose[..., :2] + geometry.Dx * x_m + geometry.Cx * z_c + geometry.Cy * y_c
-    centre = np.concatenate([centre_xy, np.full(centre_xy.shape[:-1] + (1,), geometry.camera_height)], axis=-1)
+    cp, sp = np.cos(pan), np.sin(pan)
+    z_c = np.empty(np.shape(pan) + (2,))
+    z_c[..., 0], z_c[..., 1] = cp, sp
+    y_c = np.empty_like(z_c)
+    y_c[..., 0], y_c[..., 1] = -sp, cp
+    centre = np.empty(np.shape(pan) + (3,))
+    centre[..., 0] = pose[..., 0] + geometry.Dx * np.cos(phi) + geometry.Cx * cp - geometry.Cy * sp
+    centre[..., 1] = pose[..., 1] + geometry.Dx * np.sin(phi) + geometry.Cx * sp + geometry.Cy * cp
+    centre[..., 2] = geometry.camera_height
     return centre, z_c, y_c
 
 

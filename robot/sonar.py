@@ -60,6 +60,10 @@ class SonarRing:
         origins = np.array([x, y]) + robot_radius * np.column_stack([np.cos(axes), np.sin(axes)])
         ranges = np.full(self.count, np.inf)
         for ob in world.obstacles:
+            # No echo from an obstacle wholly beyond the range: skip the cone geometry.
+            q = ob.closest_point(np.array([x, y]))
+            if math.hypot(q[0] - x, q[1] - y) - robot_radius > self.max_range:
+                continue
             ranges = np.minimum(ranges, cone_range(ob, origins, axes, self.beam_half_angle))
         ranges[ranges > self.max_range] = np.inf
         if self.noise_std > 0 and rng is not None:

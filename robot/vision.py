@@ -78,20 +78,19 @@ class CameraSensor:
         s_true = np.empty(2 * landmark.n)
         s_true[0::2], s_true[1::2] = f * cam[:, 0] / safe_z, f * cam[:, 1] / safe_z
         failure = any(fl.covers(step) for fl in self.failures)
-        centre = camera_frame(np.asarray(pose, float), theta, geometry)[0]
+        frame = camera_frame(np.asarray(pose, float), theta, geometry)
         visible = (z > 0) & self.camera.in_image(s_true)
-        for i in np.nonzero(visible)[0]:
-            if any(segment_blocked(ob, centre, landmark.points[i]) for ob in world.obstacles):
-                visible[i] = False
+        for ob in world.obstacles:
+            visible &= ~segment_blocked(ob, frame[0], landmark.points)
         if failure:
             visible[:] = False
         s = s_true.copy()
         if self.feature_noise_px > 0:
             s += rng.normal(0.0, self.feature_noise_px / self.camera.pixels_per_unit, s.shape)
-        d_occ = self.occlusion_distance(world, landmark, pose, theta, geometry, s_true, visible, z)
+        d_occ = self.occlusion_distance(world, landmark, frame, geometry, s_true, visible, z)
         return Observation(s_true, np.where(z > 0, z, np.nan), s, visible, d_occ, failure)
 
-    def occlusion_distance(self, world, landmark, pose, theta, geometry, s_true, visible, z) -> float:
+    def occlusion_distance(self, world, landmark, frame, geometry, s_true, visible, z) -> float:
         """``d_occ`` in pixels (module docstring); 0 if no feature is visible."""
         if not visible.any():
             return 0.0
@@ -103,16 +102,19 @@ class CameraSensor:
         for ob in world.obstacles:
             if ob.height < lowest:
                 continue
-            border = self._silhouette_columns(ob, pose, theta, geometry, depth)
+            border = self._silhouette_columns(ob, frame, depth)
             if border is None:
                 continue
             left, right = border
             best = min(best, max(left - hi, lo - right, 0.0))
         return best
 
-    def _silhouette_columns(self, ob, pose, theta, geometry, depth):
-        """Pixel columns ``(left, right)`` of an obstacle nearer than ``depth``, or ``None`` if not in the image."""
-        centre, z_c, y_c = camera_frame(np.asarray(pose, float), theta, geometry)
+    def _silhouette_columns(self, ob, frame, depth):
+        """Pixel columns ``(left, right)`` of an obstacle nearer than ``depth``, or ``None`` if not in the image.
+
+        ``frame`` is the camera's ``(centre, z_C, y_C)`` of :func:`robot.landmark.camera_frame`.
+        """
+        centre, z_c, y_c = frame
         if isinstance(ob, CircularObstacle):
             d = np.array(ob.center) - centre[:2]
             yc, zc = float(d @ y_c), float(d @ z_c)

@@ -71,17 +71,14 @@ def cone_range(obstacle, origin, axis, half_angle):
     """
     origin = np.asarray(origin, dtype=float)
     axis = np.asarray(axis, dtype=float)
-    best = np.full(axis.shape, np.inf)
-    for edge in (-half_angle, half_angle):
-        u = np.stack([np.cos(axis + edge), np.sin(axis + edge)], axis=-1)
-        best = np.minimum(best, obstacle.ray_hit(origin, u))
+    edges = axis[None, :] + np.array([-half_angle, half_angle])[:, None]  # (2, k)
+    hits = obstacle.ray_hit(origin, np.stack([np.cos(edges), np.sin(edges)], axis=-1)).min(axis=0)
     candidates = [obstacle.closest_point(origin)]
     if isinstance(obstacle, Wall):
         candidates += [np.broadcast_to(np.array(obstacle.start), origin.shape), np.broadcast_to(np.array(obstacle.end), origin.shape)]
-    for q in candidates:
-        vec = q - origin
-        best = np.where(_in_cone(vec, axis, half_angle), np.minimum(best, np.hypot(vec[..., 0], vec[..., 1])), best)
-    return best
+    vec = np.stack(candidates) - origin  # (c, k, 2)
+    dist = np.where(_in_cone(vec, axis, half_angle), np.hypot(vec[..., 0], vec[..., 1]), np.inf).min(axis=0)
+    return np.minimum(hits, dist)
 
 
 @dataclass(frozen=True)
@@ -124,40 +121,33 @@ class CircularObstacle:
 Obstacle = Wall | CircularObstacle
 
 
-def segment_blocked(obstacle: Obstacle, a3: np.ndarray, b3: np.ndarray) -> bool:
-    """Does the 3-D segment ``a3``-``b3`` pass through the obstacle (below its top)?
+def segment_blocked(obstacle: Obstacle, a3, b3) -> np.ndarray:
+    """Do the 3-D segments from ``a3`` (``(3,)``) to each of ``b3`` (``(..., 3)``) pass through the obstacle?
 
-    The obstacle is a vertical prism over its footprint; the segment is
-    blocked where its floor projection crosses the footprint at a height
-    below the obstacle's.
+    The obstacle is a vertical prism over its footprint; a segment is blocked
+    where its floor projection crosses the footprint at a height at or below
+    the obstacle's top.
     """
-    a, b = a3[:2], b3[:2]
-    d = b - a
-    length = float(np.hypot(*d))
-    if length == 0.0:
-        return False
-    u = d / length
+    a3, b3 = np.asarray(a3, dtype=float), np.asarray(b3, dtype=float)
+    a = a3[:2]
+    d = b3[..., :2] - a
+    length = np.hypot(d[..., 0], d[..., 1])
+    u = d / np.where(length > 0, length, 1.0)[..., None]
     if isinstance(obstacle, Wall):
-        r = float(obstacle.ray_hit(a, u))
-        hits = [r] if r <= length else []
+        r = np.asarray(obstacle.ray_hit(a, u))
+        r0 = r1 = np.where(r <= length, r, np.nan)
     else:
-        c = np.array(obstacle.center)
-        m = a - c
-        bb = m @ u
+        m = a - np.array(obstacle.center)
+        bb = u @ m
         disc = bb * bb - (m @ m - obstacle.radius**2)
-        if disc < 0:
-            return False
-        sq = math.sqrt(disc)
-        # The part of the segment inside the disc is [r0, r1]; its lowest point decides.
-        r0, r1 = max(-bb - sq, 0.0), min(-bb + sq, length)
-        if r0 > r1:
-            return False
-        hits = [r0, r1]
-    for r in hits:
-        h = a3[2] + (b3[2] - a3[2]) * (r / length)
-        if h <= obstacle.height:
-            return True
-    return False
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        # the part of the segment inside the disc is [r0, r1]; its lowest end decides
+        r0, r1 = np.maximum(-bb - sq, 0.0), np.minimum(-bb + sq, length)
+        inside = (disc >= 0) & (r0 <= r1)
+        r0, r1 = np.where(inside, r0, np.nan), np.where(inside, r1, np.nan)
+    slope = (b3[..., 2] - a3[2]) / np.where(length > 0, length, 1.0)
+    h = np.fmin(a3[2] + slope * r0, a3[2] + slope * r1)
+    return (length > 0) & (h <= obstacle.height)
 
 
 @dataclass(frozen=True)
