@@ -93,6 +93,18 @@ class ControlOutput:
     pan_guarded: bool
 
 
+def scale_to_limits(q, limits) -> np.ndarray:
+    """Scale the whole velocity vector into ``|q_i| <= limits_i``.
+
+    Scaling, not clipping each component, keeps the direction of the camera's
+    motion: the pan's compensation of the base (eq. 11) and the visual
+    servoing's coordination of base and pan (eq. 8) survive the saturation.
+    """
+    q = np.asarray(q, dtype=float)
+    ratio = float(np.max(np.abs(q) / limits))
+    return q / ratio if ratio > 1.0 else q
+
+
 class SwitchingController:
     """Eq. (14) with eqs. (9) and (13), fed by an estimator through its interface."""
 
@@ -147,7 +159,8 @@ class SwitchingController:
                 sense = self._choose_sense(sensors.alpha, theta)
             F = repulsive_force(sensors.d_coll, env.plus, p.k1, p.k2)
             beta = force_direction(sensors.alpha, sensors.d_coll, env.zero, sense)
-            q_mb = base_avoidance_velocity(F, beta, p.kv, p.kw, self.geometry.Dx)
+            # Saturate the base first, so that the pan law compensates what the base will really do.
+            q_mb = scale_to_limits(base_avoidance_velocity(F, beta, p.kv, p.kw, self.geometry.Dx), p.limits[:2])
             z_gc = float(np.mean(z_tilde))
             pan_est, g1 = pan_tracking_velocity(float(s_tilde[1::2].mean()), self.Y_gc_star, z_gc, q_mb, theta,
                                                 self.geometry, self.f, p.lambda_gc, p.pan_guard)
@@ -167,7 +180,7 @@ class SwitchingController:
         m_coll = held_coll.value
 
         q = (1.0 - m_coll) * q_vs + m_coll * q_coll  # eq. (14)
-        command = np.clip(q, -p.limits, p.limits)
+        command = scale_to_limits(q, p.limits)
         out = ControlOutput(command, q, np.abs(q) > p.limits, m_coll, m_occ, q_vs, q_coll, guarded)
         return out, replace(state, estimate=estimate, mu_coll=held_coll, mu_occ=held_occ, sense=sense)
 

@@ -4,8 +4,14 @@ Each period ``k``: the camera and the sonar ring observe the true state, the
 controller updates its estimate with what is seen and computes a command,
 the platform applies it within its limits and moves exactly over ``T_s``,
 the encoders report the applied velocity, and the estimator predicts the
-features at ``k + 1`` from them (eq. 5). The errors ``||s - s~||`` and
-``||z - z~||`` are those of the estimate the controller used at step ``k``.
+features at ``k + 1`` from them (eq. 5), over the nominal period while the
+platform moves over the actual (possibly jittered) one. The errors
+``||s - s~||`` and ``||z - z~||`` are those of the estimate the controller
+used at step ``k``. A run ends when the controller's features (measured, or
+estimated while hidden) stay within ``stop_threshold_px`` of ``s*`` for 10
+steps, counting only the part of the error in the range of ``L(s*)`` (what
+eq. (7) regulates); it succeeds if the true features are then within
+``success_threshold_px`` and nothing collided.
 """
 
 from __future__ import annotations
@@ -19,9 +25,11 @@ from pathlib import Path
 import numpy as np
 
 import estimators as _estimators
+from estimators.base import DepthCrossingError
 from control.controller import SensorInput, SwitchingController
 from experiments.scenario import Scenario, to_config
 from robot.encoders import Encoders
+from robot.interaction import interaction_matrix
 from robot.platform import PlatformState
 
 #: Steps with the image available and the feature error under the threshold that end a run as a success.
@@ -76,11 +84,13 @@ def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress
     """One closed-loop run of ``scenario`` with ``estimator`` (a registered name or an instance)."""
     seed = scenario.seed if seed is None else seed
     rng = np.random.default_rng(seed)
-    geometry, f, T = scenario.geometry, scenario.f, scenario.sample_period
-    est = _estimators.create(estimator, geometry=geometry, f=f) if isinstance(estimator, str) else estimator
+    geometry, T = scenario.geometry, scenario.sample_period
+    model, f_model = scenario.model_geometry()  # what the robot believes (calibration errors)
+    est = _estimators.create(estimator, geometry=model, f=f_model) if isinstance(estimator, str) else estimator
     label = estimator if isinstance(estimator, str) else (type(est).name or type(est).__name__)
     s_star, z_star = scenario.desired_features()
-    controller = SwitchingController(est, s_star, z_star, geometry, f, scenario.control)
+    controller = SwitchingController(est, s_star, z_star, model, f_model, scenario.control)
+    servoable = interaction_matrix(s_star, z_star, f_model) @ controller.L_star_pinv  # projector on range(L(s*))
     cstate = controller.initial_state()
     platform = PlatformState(scenario.start_pose.astype(float), float(scenario.start_pan), np.zeros(3))
     encoders = Encoders(scenario.encoders)
@@ -93,15 +103,18 @@ def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress
         "feature_error_px")}
     t_est = t_ctl = t_sim = 0.0
     settled = 0
+    t = 0.0
+    engaged_once, hand_from = False, None
+    aborted = None
     iterator = range(scenario.max_steps)
     if progress:
         from tqdm import tqdm
 
         iterator = tqdm(iterator, desc=f"{scenario.name}/{label}", unit="step", leave=False)
     for k in iterator:
-        t = k * T
         c0 = time.perf_counter()
-        obs = scenario.camera.observe(scenario.world, scenario.landmark, platform.pose, platform.theta, geometry, k, rng)
+        hidden = hand_from is not None and k >= hand_from
+        obs = scenario.camera.observe(scenario.world, scenario.landmark, platform.pose, platform.theta, geometry, k, rng, hidden)
         sonar = scenario.sonar.read(scenario.world, platform.pose, scenario.limits.radius, rng)
         theta_meas = encoders.read_pan(platform.theta, rng)
         sensors = SensorInput(obs.s, obs.visible, obs.z_true if obs.visible.any() else None,
@@ -126,22 +139,43 @@ def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress
             rows["q_measured"].append(np.full(3, np.nan))
             break
         c3 = time.perf_counter()
-        platform = platform.advance(applied, T)
-        q_meas = encoders.read_velocity(applied, t, rng)
+        # The actual period jitters around the nominal one, which is all the estimator knows.
+        T_actual = T + float(rng.normal(0.0, scenario.sample_period_jitter)) if scenario.sample_period_jitter else T
+        platform = platform.advance(applied, T_actual)
+        q_meas = encoders.read_velocity(applied, rng)
+        t += T_actual
         rows["q_measured"].append(q_meas)
         c4 = time.perf_counter()
-        cstate = controller.propagate(cstate, q_meas, theta_meas, T)
+        try:
+            cstate = controller.propagate(cstate, q_meas, theta_meas, T)
+        except DepthCrossingError as exc:
+            # The reconstruction put a point behind the camera: the task cannot go on from it.
+            aborted = f"step {k}: {exc}"
+            break
         c5 = time.perf_counter()
         t_sim += (c1 - c0) + (c4 - c3)
         t_ctl += (c2 - c1)
         t_est += (c5 - c4)
-        settled = settled + 1 if (obs.image_available and err_px < scenario.success_threshold_px) else 0
+        if scenario.hand_occlusion is not None and hand_from is None:
+            # Fig. 6: the hand comes as the control switches back from the avoidance.
+            engaged_once |= out.mu_coll >= 0.5
+            if engaged_once and out.mu_coll < 0.5:
+                hand_from = k + 1 + scenario.hand_occlusion.delay_steps
+        # The robot stops when it believes the task done (its estimate at s*); success is then
+        # judged on the true features, which differ under a hand occlusion by the estimation error.
+        # Only the part of the error in the range of L(s*) can be servoed away (eq. 7): noise in the
+        # last measurement leaves a residual outside it that no camera motion removes.
+        believed_px = float(np.linalg.norm(servoable @ (psi_est[: 2 * n] - s_star)) * px)
+        stop_px = scenario.stop_threshold_px or scenario.success_threshold_px
+        settled = settled + 1 if believed_px < stop_px else 0
         if settled >= SETTLE_STEPS:
             break
     arrays = {k: np.asarray(v) for k, v in rows.items()}
     steps = arrays["t"].size
     timing = {"simulator_us_per_step": 1e6 * t_sim / steps, "controller_us_per_step": 1e6 * t_ctl / steps,
               "estimator_us_per_step": 1e6 * t_est / steps}
+    if aborted is not None:
+        timing["aborted"] = aborted
     return RunLog(scenario.name, label, seed, arrays, timing)
 
 
@@ -173,7 +207,7 @@ def metrics(log: RunLog, scenario: Scenario) -> dict:
     s_err, z_err = estimation_errors(log, px)
     collided = bool(log["clearance"].min() <= 0)
     final = float(log["feature_error_px"][-1])
-    available_at_end = bool(log["visible"][-1].all())
+
     windows = []
     for start, length in loss_windows(log["visible"]):
         se, ze = s_err[start : start + length], z_err[start : start + length]
@@ -188,7 +222,8 @@ def metrics(log: RunLog, scenario: Scenario) -> dict:
         "scenario": log.scenario,
         "estimator": log.estimator,
         "seed": log.seed,
-        "success": bool(not collided and available_at_end and final < scenario.success_threshold_px),
+        "success": bool(not collided and "aborted" not in log.timing and final < scenario.success_threshold_px),
+        "aborted": log.timing.get("aborted"),
         "final_feature_error_px": final,
         "min_clearance_m": float(log["clearance"].min()),
         "collided": collided,
@@ -197,7 +232,7 @@ def metrics(log: RunLog, scenario: Scenario) -> dict:
         "saturated_steps": int(log["saturated"].any(axis=1).sum()),
         "pan_guard_steps": int(log["pan_guarded"].sum()),
         "loss_windows": windows,
-        "timing": log.timing,
+        "timing": {k: v for k, v in log.timing.items() if k != "aborted"},
     }
 
 

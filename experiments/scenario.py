@@ -1,12 +1,20 @@
 """Scenarios: everything a closed-loop run needs, read from a TOML file and checked before anything runs.
 
 A scenario file has top-level keys ``name``, ``seed``, ``sample_period``,
-``max_steps``, ``success_threshold_px`` and ``depth`` (where the estimator's
+``max_steps``, ``success_threshold_px`` (how close the true features must end
+to ``s*``), ``stop_threshold_px`` (when the robot believes it is done; default
+the success threshold) and ``depth`` (where the estimator's
 depths come from while the landmark is seen; ``"oracle"``: the simulator's
 true depth, the paper's assumption), and the tables ``[robot]``,
 ``[camera]``, ``[landmark]``, ``[start]``, ``[goal]``, ``[sonar]``,
-``[encoders]``, ``[control]`` and the arrays of tables ``[[walls]]``,
-``[[circles]]``, ``[[failures]]``. ``experiments/scenarios/*.toml`` are
+``[encoders]``, ``[control]``, ``[calibration]`` (errors of the model the
+controller and estimator use: ``Dx``, ``Cx``, ``Cy``, ``f`` offsets),
+``[hand_occlusion]`` (``delay_steps``: the landmark is hidden from that many
+steps after the control starts switching back from the avoidance,
+``mu_coll`` falling below 0.5, until the run ends, as in Fig. 6) and
+the arrays of tables ``[[walls]]``, ``[[circles]]``, ``[[failures]]``.
+``sample_period_jitter`` is the standard deviation (s) of the actual period
+around the nominal one, which is all the robot knows. ``experiments/scenarios/*.toml`` are
 the built-in ones; any field left out takes the default of the dataclass
 it fills. A wrong or unknown field is reported with its name and the
 expected type before anything runs.
@@ -44,6 +52,27 @@ class ScenarioError(ValueError):
 
 
 @dataclass(frozen=True)
+class Calibration:
+    """Offsets of the model's ``Dx``, ``Cx``, ``Cy`` (m) and ``f`` from the true values."""
+
+    Dx: float = 0.0
+    Cx: float = 0.0
+    Cy: float = 0.0
+    f: float = 0.0
+
+
+@dataclass(frozen=True)
+class HandOcclusion:
+    """The landmark is hidden from ``delay_steps`` after the avoidance phase ends to the end of the run."""
+
+    delay_steps: int = 0
+
+    def __post_init__(self) -> None:
+        if self.delay_steps < 0:
+            raise ValueError(f"delay_steps must be >= 0, got delay_steps = {self.delay_steps!r}")
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     seed: int
@@ -63,7 +92,17 @@ class Scenario:
     sonar: SonarRing
     encoders: EncoderModel
     control: ControlParams
+    sample_period_jitter: float = 0.0
+    stop_threshold_px: float | None = None
+    calibration: Calibration = field(default_factory=lambda: Calibration())
+    hand_occlusion: HandOcclusion | None = None
     source: dict = field(default_factory=dict, compare=False)
+
+    def model_geometry(self) -> tuple[RobotGeometry, float]:
+        """Geometry and focal length the controller and estimator believe (truth + calibration errors)."""
+        c = self.calibration
+        g = dataclasses.replace(self.geometry, Dx=self.geometry.Dx + c.Dx, Cx=self.geometry.Cx + c.Cx, Cy=self.geometry.Cy + c.Cy)
+        return g, self.f + c.f
 
     @property
     def f(self) -> float:
@@ -146,8 +185,10 @@ def _vector(where: str, value, size: int) -> np.ndarray:
     return np.array(value, dtype=float)
 
 
-_TOP = {"name": str, "seed": int, "sample_period": float, "max_steps": int, "success_threshold_px": float, "depth": str}
-_TABLES = ("robot", "camera", "landmark", "start", "goal", "sonar", "encoders", "control", "walls", "circles", "failures")
+_TOP = {"name": str, "seed": int, "sample_period": float, "max_steps": int, "success_threshold_px": float, "depth": str,
+        "sample_period_jitter": float, "stop_threshold_px": float}
+_TABLES = ("robot", "camera", "landmark", "start", "goal", "sonar", "encoders", "control", "walls", "circles", "failures",
+           "calibration", "hand_occlusion")
 
 
 def from_dict(data: dict) -> Scenario:
@@ -156,7 +197,8 @@ def from_dict(data: dict) -> Scenario:
         if key not in _TOP and key not in _TABLES:
             raise ScenarioError(f"unknown scenario field {key!r}; valid: {', '.join(list(_TOP) + list(_TABLES))}")
     top = {}
-    defaults = {"seed": 0, "success_threshold_px": 1.0, "depth": "oracle"}
+    defaults = {"seed": 0, "success_threshold_px": 1.0, "depth": "oracle", "sample_period_jitter": 0.0,
+                "stop_threshold_px": None}
     for key, kind in _TOP.items():
         if key not in data:
             if key in defaults:
@@ -164,8 +206,15 @@ def from_dict(data: dict) -> Scenario:
                 continue
             raise ScenarioError(f"scenario field {key!r} is missing (expected {kind.__name__})")
         top[key] = _coerce(key, data[key], kind)
+    if top["stop_threshold_px"] is None:
+        top["stop_threshold_px"] = top["success_threshold_px"]
+    for key in ("success_threshold_px", "stop_threshold_px"):
+        if not top[key] > 0:
+            raise ScenarioError(f"{key} must be > 0 pixels, got {top[key]!r}")
     if not top["sample_period"] > 0:
         raise ScenarioError(f"sample_period must be > 0 seconds, got {top['sample_period']!r}")
+    if not 0 <= top["sample_period_jitter"] < top["sample_period"] / 3:
+        raise ScenarioError(f"sample_period_jitter must be in [0, sample_period / 3), got {top['sample_period_jitter']!r}")
     if top["max_steps"] < 1:
         raise ScenarioError(f"max_steps must be >= 1, got {top['max_steps']!r}")
     if top["depth"] not in DEPTH_SOURCES:
@@ -230,12 +279,17 @@ def from_dict(data: dict) -> Scenario:
     if env:
         control = dataclasses.replace(control, **env)
 
+    calibration = _build(Calibration, "calibration", data.get("calibration", {}))
+    hand = _build(HandOcclusion, "hand_occlusion", data["hand_occlusion"]) if "hand_occlusion" in data else None
+
     scenario = Scenario(
         name=top["name"], seed=top["seed"], sample_period=top["sample_period"], max_steps=top["max_steps"],
         success_threshold_px=top["success_threshold_px"], depth=top["depth"], geometry=geometry, limits=limits,
         camera=camera, landmark=landmark, start_pose=poses["start"][0], start_pan=poses["start"][1],
         goal_pose=poses["goal"][0], goal_pan=poses["goal"][1], world=world, sonar=sonar, encoders=encoders,
-        control=control, source=data,
+        control=control, sample_period_jitter=top["sample_period_jitter"], stop_threshold_px=top["stop_threshold_px"],
+        calibration=calibration,
+        hand_occlusion=hand, source=data,
     )
     check(scenario)
     return scenario
@@ -251,8 +305,11 @@ def check(scenario: Scenario) -> None:
         if not (z > 0).all():
             i = int(np.argmin(z))
             raise ScenarioError(f"landmark point {i} is behind the camera at {table} (depth {z[i]:.3f} m)")
-    if scenario.geometry.Dx == 0:
-        raise ScenarioError("robot.Dx must be nonzero: J_r is singular (det J_r = Dx) and eq. (8) undefined")
+    model, f_model = scenario.model_geometry()
+    if scenario.geometry.Dx == 0 or model.Dx == 0:
+        raise ScenarioError("robot.Dx (and with calibration.Dx) must be nonzero: J_r is singular (det J_r = Dx)")
+    if not f_model > 0:
+        raise ScenarioError(f"camera.f + calibration.f must be > 0, got {f_model!r}")
 
 
 def to_config(scenario: Scenario) -> dict:

@@ -2,9 +2,12 @@
 
 All effects are off by default (the paper's simulation). In the experiment
 (Sec. IV) the encoder velocities arrive "with a small delay and drift":
-``delay_steps`` returns the velocity applied that many periods ago, ``drift``
-adds a bias growing linearly in time (per component, units per second), and
-``velocity_noise_std`` / ``pan_noise_std`` add white Gaussian noise.
+``delay_steps`` returns the velocity applied that many periods ago, and
+``delay_fraction`` (in [0, 1)) adds a fraction of a period by blending in the
+one before (a delay of ``(delay_steps + delay_fraction) T_s``); ``drift``
+adds a constant bias to each velocity (m/s, rad/s, rad/s: the odometry then
+drifts linearly in time), and ``velocity_noise_std`` / ``pan_noise_std`` add
+white Gaussian noise.
 """
 
 from __future__ import annotations
@@ -20,17 +23,20 @@ class EncoderModel:
     velocity_noise_std: tuple[float, float, float] = (0.0, 0.0, 0.0)
     pan_noise_std: float = 0.0
     delay_steps: int = 0
+    delay_fraction: float = 0.0
     drift: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if int(self.delay_steps) != self.delay_steps or self.delay_steps < 0:
             raise ValueError(f"delay_steps must be an integer >= 0, got delay_steps = {self.delay_steps!r}")
+        if not 0.0 <= self.delay_fraction < 1.0:
+            raise ValueError(f"delay_fraction must be in [0, 1), got delay_fraction = {self.delay_fraction!r}")
         if len(self.velocity_noise_std) != 3 or min(self.velocity_noise_std) < 0:
             raise ValueError(f"velocity_noise_std must be 3 values >= 0, got {self.velocity_noise_std!r}")
         if self.pan_noise_std < 0:
             raise ValueError(f"pan_noise_std must be >= 0, got pan_noise_std = {self.pan_noise_std!r}")
         if len(self.drift) != 3:
-            raise ValueError(f"drift must be 3 values (v, omega, varpi per second), got drift = {self.drift!r}")
+            raise ValueError(f"drift must be 3 velocity biases (v, omega, varpi), got drift = {self.drift!r}")
 
 
 @dataclass
@@ -40,14 +46,17 @@ class Encoders:
     model: EncoderModel = field(default_factory=EncoderModel)
     _history: deque = field(default_factory=deque, init=False, repr=False)
 
-    def read_velocity(self, applied, t: float, rng: np.random.Generator) -> np.ndarray:
-        """Measured ``qdot`` for the velocity ``applied`` over the period starting at ``t``."""
+    def read_velocity(self, applied, rng: np.random.Generator) -> np.ndarray:
+        """Measured ``qdot`` for the velocity ``applied`` over the last period."""
         m = self.model
         self._history.append(np.array(applied, dtype=float))
-        while len(self._history) > m.delay_steps + 1:
+        while len(self._history) > m.delay_steps + 2:
             self._history.popleft()
-        q = self._history[0].copy()
-        q += np.asarray(m.drift) * t
+        h = list(self._history)
+        newest = h[-1 - min(m.delay_steps, len(h) - 1)]
+        older = h[-2 - min(m.delay_steps, len(h) - 2)] if len(h) >= 2 else newest
+        q = (1.0 - m.delay_fraction) * newest + m.delay_fraction * older
+        q += np.asarray(m.drift)
         if any(m.velocity_noise_std):
             q += rng.normal(0.0, 1.0, 3) * np.asarray(m.velocity_noise_std)
         return q

@@ -70,7 +70,8 @@ class CameraSensor:
             raise ValueError(f"feature_noise_px must be >= 0, got feature_noise_px = {self.feature_noise_px!r}")
 
     def observe(self, world: World, landmark: Landmark, pose, theta: float, geometry: RobotGeometry,
-                step: int, rng: np.random.Generator) -> Observation:
+                step: int, rng: np.random.Generator, hidden: bool = False) -> Observation:
+        """What the camera delivers at ``step``; ``hidden`` hides the whole landmark (e.g. a hand over it)."""
         f = self.camera.f
         cam = camera_coordinates(landmark.points, np.asarray(pose, float), theta, geometry)
         z = cam[:, 2]
@@ -78,11 +79,12 @@ class CameraSensor:
         s_true = np.empty(2 * landmark.n)
         s_true[0::2], s_true[1::2] = f * cam[:, 0] / safe_z, f * cam[:, 1] / safe_z
         failure = any(fl.covers(step) for fl in self.failures)
+        hidden = bool(hidden)
         frame = camera_frame(np.asarray(pose, float), theta, geometry)
         visible = (z > 0) & self.camera.in_image(s_true)
         for ob in world.obstacles:
             visible &= ~segment_blocked(ob, frame[0], landmark.points)
-        if failure:
+        if failure or hidden:
             visible[:] = False
         s = s_true.copy()
         if self.feature_noise_px > 0:
