@@ -33,6 +33,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
+
+    p = sub.add_parser("compare", help="every estimator in every scenario: summary tables, logs, figures, manifest")
+    p.add_argument("--out", default="results/compare", help="results folder (default results/compare)")
+    p.add_argument("--scenario", action="append", metavar="NAME_OR_PATH",
+                   help="a built-in scenario or a TOML file; repeat for several (default: paper-sim and exp-like)")
+    p.add_argument("--estimators", nargs="+", help="names to compare (default: every registered estimator)")
+    p.add_argument("--seed", type=int, default=None, help="override every scenario's seed")
+    p.add_argument("--quick", action="store_true", help=f"at most {600} steps per run (what CI runs)")
+    p.add_argument("--replay", metavar="MANIFEST", help="rerun exactly what a manifest.json describes")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
@@ -46,6 +56,10 @@ def main(argv: list[str] | None = None) -> int:
         from experiments import bench_estimators
 
         return bench_estimators.main(args)
+    if args.command == "compare":
+        from experiments import compare
+
+        return compare.main(args)
     if args.command == "run":
         from experiments import run_cli
 

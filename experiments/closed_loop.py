@@ -45,6 +45,7 @@ class RunLog:
     seed: int
     arrays: dict[str, np.ndarray]
     timing: dict[str, float]
+    aborted: str | None = None  # why the run stopped early without success, if it did
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.arrays[key]
@@ -59,7 +60,7 @@ class RunLog:
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(path, **self.arrays)
         meta = {"scenario": self.scenario, "estimator": self.estimator, "seed": self.seed,
-                "timing": self.timing, "config": config or {}}
+                "timing": self.timing, "aborted": self.aborted, "config": config or {}}
         path.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=_json_default))
         return path
 
@@ -69,7 +70,7 @@ class RunLog:
         meta = json.loads(path.with_suffix(".json").read_text())
         with np.load(path) as data:
             arrays = {k: data[k] for k in data.files}
-        return cls(meta["scenario"], meta["estimator"], meta["seed"], arrays, meta["timing"])
+        return cls(meta["scenario"], meta["estimator"], meta["seed"], arrays, meta["timing"], meta.get("aborted"))
 
 
 def _json_default(obj):
@@ -115,6 +116,10 @@ def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress
         c0 = time.perf_counter()
         hidden = hand_from is not None and k >= hand_from
         obs = scenario.camera.observe(scenario.world, scenario.landmark, platform.pose, platform.theta, geometry, k, rng, hidden)
+        if not (obs.z_true > 0).all():
+            # A landmark point went behind the camera: it has no image any more, the task is lost.
+            aborted = f"step {k}: a landmark point is behind the camera"
+            break
         sonar = scenario.sonar.read(scenario.world, platform.pose, scenario.limits.radius, rng)
         theta_meas = encoders.read_pan(platform.theta, rng)
         sensors = SensorInput(obs.s, obs.visible, obs.z_true if obs.visible.any() else None,
@@ -138,6 +143,7 @@ def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress
         if clearance <= 0:
             rows["q_measured"].append(np.full(3, np.nan))
             break
+
         c3 = time.perf_counter()
         # The actual period jitters around the nominal one, which is all the estimator knows.
         T_actual = T + float(rng.normal(0.0, scenario.sample_period_jitter)) if scenario.sample_period_jitter else T
@@ -174,9 +180,7 @@ def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress
     steps = arrays["t"].size
     timing = {"simulator_us_per_step": 1e6 * t_sim / steps, "controller_us_per_step": 1e6 * t_ctl / steps,
               "estimator_us_per_step": 1e6 * t_est / steps}
-    if aborted is not None:
-        timing["aborted"] = aborted
-    return RunLog(scenario.name, label, seed, arrays, timing)
+    return RunLog(scenario.name, label, seed, arrays, timing, aborted)
 
 
 def loss_windows(visible: np.ndarray) -> list[tuple[int, int]]:
@@ -222,8 +226,8 @@ def metrics(log: RunLog, scenario: Scenario) -> dict:
         "scenario": log.scenario,
         "estimator": log.estimator,
         "seed": log.seed,
-        "success": bool(not collided and "aborted" not in log.timing and final < scenario.success_threshold_px),
-        "aborted": log.timing.get("aborted"),
+        "success": bool(not collided and log.aborted is None and final < scenario.success_threshold_px),
+        "aborted": log.aborted,
         "final_feature_error_px": final,
         "min_clearance_m": float(log["clearance"].min()),
         "collided": collided,
@@ -232,7 +236,7 @@ def metrics(log: RunLog, scenario: Scenario) -> dict:
         "saturated_steps": int(log["saturated"].any(axis=1).sum()),
         "pan_guard_steps": int(log["pan_guarded"].sum()),
         "loss_windows": windows,
-        "timing": {k: v for k, v in log.timing.items() if k != "aborted"},
+        "timing": log.timing,
     }
 
 

@@ -147,3 +147,64 @@ def run_figures(log: RunLog, scenario: Scenario, out: Path) -> list[Path]:
     axes[-1].set_xlabel("t [s] (shaded: image not fully available)")
     save(fig, "estimation_error")
     return paths
+
+
+def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dict], out: Path) -> list[Path]:
+    """Per scenario: every estimator's ``||s - s~||`` over time (log scale, losses shaded) and trajectories
+    on one map; and one bar chart of RMS error and time per step."""
+    plt = _pyplot()
+    out = Path(out)
+    paths = []
+
+    def save(fig, stem):
+        fig.tight_layout()
+        for ext in ("png", "pdf"):
+            path = out / f"{stem}.{ext}"
+            fig.savefig(path, dpi=120)
+            paths.append(path)
+        plt.close(fig)
+
+    for sc in scenario_list:
+        runs = [(name, log) for (scn, name), log in logs.items() if scn == sc.name]
+        if not runs:
+            continue
+        px = sc.camera.camera.pixels_per_unit
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        _shade_losses(ax, runs[0][1], sc.sample_period)
+        for name, log in runs:
+            s_err, _ = estimation_errors(log, px)
+            lost = ~log["visible"].all(axis=1)
+            ax.semilogy(log["t"], np.where(lost, np.maximum(s_err, 1e-16), np.nan), lw=1.2, label=name)
+        ax.set_xlabel("t [s] (shaded: image not fully available)")
+        ax.set_ylabel("||s - s~|| [px] while lost")
+        ax.set_title(f"{sc.name}: reconstruction error of every estimator")
+        ax.grid(True, which="major", alpha=0.3)
+        ax.legend(fontsize=8, ncol=2)
+        save(fig, f"errors_{sc.name}")
+
+        fig, ax = plt.subplots(figsize=(8, 5))
+        draw_map(ax, sc)
+        for name, log in runs:
+            trajectory_figure(log, sc, ax=ax, label=name, every=10**9)
+        ax.set_title(f"{sc.name}: trajectories")
+        save(fig, f"trajectories_{sc.name}")
+
+    names = list(dict.fromkeys(r["estimator"] for r in rows))
+    scen = list(dict.fromkeys(r["scenario"] for r in rows))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    width = 0.8 / max(1, len(scen))
+    x = np.arange(len(names))
+    for j, sname in enumerate(scen):
+        by = {r["estimator"]: r for r in rows if r["scenario"] == sname}
+        rms = [by[n]["rms_s_error_px"] if n in by and by[n]["rms_s_error_px"] == by[n]["rms_s_error_px"] else np.nan for n in names]
+        us = [by[n]["us_per_step"] if n in by else np.nan for n in names]
+        axes[0].bar(x + j * width, np.maximum(rms, 1e-16), width, label=sname)
+        axes[1].bar(x + j * width, us, width, label=sname)
+    for ax, lab in ((axes[0], "RMS ||s - s~|| while lost [px]"), (axes[1], "estimator time per step [us]")):
+        ax.set_xticks(x + width * (len(scen) - 1) / 2, names, rotation=30, ha="right")
+        ax.set_yscale("log")
+        ax.set_ylabel(lab)
+        ax.grid(True, axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    save(fig, "bars")
+    return paths

@@ -46,7 +46,7 @@ class ImageFailure:
 
 @dataclass(frozen=True)
 class Observation:
-    s_true: np.ndarray  # (2n,) exact projections
+    s_true: np.ndarray  # (2n,) exact projections, nan for points at or behind the camera
     z_true: np.ndarray  # (n,)
     s: np.ndarray  # (2n,) measured (noise added); meaningful where visible
     visible: np.ndarray  # (n,) bool
@@ -75,13 +75,13 @@ class CameraSensor:
         f = self.camera.f
         cam = camera_coordinates(landmark.points, np.asarray(pose, float), theta, geometry)
         z = cam[:, 2]
-        safe_z = np.where(z > 1e-9, z, 1e-9)
-        s_true = np.empty(2 * landmark.n)
-        s_true[0::2], s_true[1::2] = f * cam[:, 0] / safe_z, f * cam[:, 1] / safe_z
+        s_true = np.full(2 * landmark.n, np.nan)  # no projection for a point at or behind the camera
+        front = z > 0
+        s_true[0::2][front], s_true[1::2][front] = f * cam[front, 0] / z[front], f * cam[front, 1] / z[front]
         failure = any(fl.covers(step) for fl in self.failures)
         hidden = bool(hidden)
         frame = camera_frame(np.asarray(pose, float), theta, geometry)
-        visible = (z > 0) & self.camera.in_image(s_true)
+        visible = front & self.camera.in_image(np.nan_to_num(s_true, nan=1e9))
         for ob in world.obstacles:
             visible &= ~segment_blocked(ob, frame[0], landmark.points)
         if failure or hidden:
@@ -96,7 +96,7 @@ class CameraSensor:
         """``d_occ`` in pixels (module docstring); 0 if no feature is visible."""
         if not visible.any():
             return 0.0
-        cols = self.camera.to_pixels(s_true)[:, 0][visible]
+        cols = self.camera.to_pixels(np.nan_to_num(s_true, nan=0.0))[:, 0][visible]
         lo, hi = float(cols.min()), float(cols.max())
         lowest = min(geometry.camera_height, float(landmark.points[:, 2].min()))
         depth = float(np.mean(z[z > 0])) if (z > 0).any() else math.inf

@@ -1,0 +1,190 @@
+"""``visloss compare``: every estimator under total image loss, side by side, in each scenario.
+
+For each scenario x estimator, one closed-loop run (same seed for all
+estimators of a scenario, so they meet the same noise draws until their
+commands differ). Writes into ``--out``:
+
+- ``summary.csv`` and ``summary.json`` (a list of rows, keys below);
+- ``runs/<scenario>/<estimator>/log.npz`` (+ ``log.json``, ``metrics.json``);
+- ``errors_<scenario>``, ``trajectories_<scenario>`` and ``bars`` figures (PNG and PDF);
+- ``manifest.json``: command line, every scenario as given, seeds, estimator
+  properties, package versions, git commit and whether the tree was dirty.
+  ``visloss compare --replay manifest.json`` reruns exactly that.
+
+Row keys: ``scenario``, ``estimator``, ``max_s_error_px``, ``rms_s_error_px``,
+``final_s_error_px`` (``||s - s~||`` over the loss windows: the largest, the
+RMS over all lost steps, and the value at the last lost step), ``max_z_error_m``,
+``rms_z_error_m`` (``||z - z~||``), ``drift_px_per_s`` (least-squares slope of
+``||s - s~||`` against the time since the start of its loss window, pooled over
+windows), ``us_per_step`` (estimator time per step), ``success``,
+``final_feature_error_px``, ``min_clearance_m``, ``collided``, plus ``steps``,
+``loss_steps`` and ``aborted``. Every value but ``us_per_step`` is
+bit-identical between reruns with the same seed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import platform
+import subprocess
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+import estimators as _estimators
+from experiments import closed_loop
+from experiments import scenario as scenarios
+from experiments.closed_loop import estimation_errors, loss_windows
+
+DEFAULT_SCENARIOS = ("paper-sim", "exp-like")
+QUICK_MAX_STEPS = 600
+ROW_KEYS = ("scenario", "estimator", "max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m",
+            "rms_z_error_m", "drift_px_per_s", "us_per_step", "success", "final_feature_error_px", "min_clearance_m",
+            "collided", "steps", "loss_steps", "aborted")
+PACKAGES = ("numpy", "scipy", "casadi", "filterpy", "jax", "matplotlib", "tqdm", "visloss")
+
+
+def default_estimators() -> list[str]:
+    """Every registered estimator, ``hold-last`` included (it is registered like the others)."""
+    names = _estimators.names()
+    return names if "hold-last" in names else names + ["hold-last"]
+
+
+def row(log: closed_loop.RunLog, sc: scenarios.Scenario) -> dict:
+    """One summary row from a run (module docstring)."""
+    m = closed_loop.metrics(log, sc)
+    s_err, z_err = estimation_errors(log, sc.camera.camera.pixels_per_unit)
+    lost, since = [], []
+    for start, length in loss_windows(log["visible"]):
+        idx = np.arange(start, start + length)
+        lost.append(idx)
+        since.append(log["t"][idx] - log["t"][start])
+    out = {"scenario": sc.name, "estimator": log.estimator}
+    if lost:
+        idx, tt = np.concatenate(lost), np.concatenate(since)
+        se, ze = s_err[idx], z_err[idx]
+        slope = float(np.polyfit(tt, se, 1)[0]) if np.ptp(tt) > 0 else math.nan
+        out.update(max_s_error_px=float(se.max()), rms_s_error_px=float(np.sqrt(np.mean(se**2))),
+                   final_s_error_px=float(s_err[lost[-1][-1]]), max_z_error_m=float(ze.max()),
+                   rms_z_error_m=float(np.sqrt(np.mean(ze**2))), drift_px_per_s=slope, loss_steps=int(idx.size))
+    else:
+        out.update({k: math.nan for k in ("max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m",
+                                          "rms_z_error_m", "drift_px_per_s")}, loss_steps=0)
+    out.update(us_per_step=float(log.timing["estimator_us_per_step"]), success=m["success"],
+               final_feature_error_px=m["final_feature_error_px"], min_clearance_m=m["min_clearance_m"],
+               collided=m["collided"], steps=m["steps"], aborted=m["aborted"])
+    return {k: out[k] for k in ROW_KEYS}
+
+
+def _json_value(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def git_state() -> dict:
+    """Commit and dirtiness of the checkout the package runs from (``None`` outside git)."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                                    capture_output=True, text=True, check=True).stdout.strip())
+        return {"commit": commit, "dirty": dirty}
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+
+
+def versions() -> dict:
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick: bool = False,
+                seed: int | None = None, progress: bool = True, argv: list[str] | None = None) -> list[dict]:
+    """Run every scenario (given as parsed TOML dicts) with every estimator; write everything into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    built = []
+    for src in scenario_sources:
+        src = dict(src)
+        if quick:
+            src["max_steps"] = min(int(src.get("max_steps", QUICK_MAX_STEPS)), QUICK_MAX_STEPS)
+        if seed is not None:
+            src["seed"] = seed
+        built.append(scenarios.from_dict(src))  # every scenario is checked before anything runs
+    for name in names:
+        _estimators.get(name)  # unknown names fail here, listing the valid ones
+    jobs = [(sc, name) for sc in built for name in names]
+    iterator = jobs
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(jobs, desc="compare", unit="run")
+    rows, logs = [], {}
+    for sc, name in iterator:
+        log = closed_loop.run(sc, name)
+        closed_loop.save_run(log, sc, out / "runs" / sc.name / name)
+        logs[(sc.name, name)] = log
+        rows.append(row(log, sc))
+    write_summary(rows, out)
+    manifest = {
+        "command": argv if argv is not None else sys.argv,
+        "quick": quick,
+        "estimators": {n: _estimators.get(n).properties() for n in names},
+        "scenarios": [sc.source | {"seed": sc.seed, "max_steps": sc.max_steps} for sc in built],
+        "versions": versions(),
+        "git": git_state(),
+    }
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    from experiments.figures import comparison_figures
+
+    comparison_figures(logs, built, rows, out)
+    return rows
+
+
+def write_summary(rows: list[dict], out: Path) -> None:
+    clean = [{k: _json_value(v) for k, v in r.items()} for r in rows]
+    (out / "summary.json").write_text(json.dumps(clean, indent=2))
+    with open(out / "summary.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(ROW_KEYS))
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: ("" if r[k] is None else repr(r[k]) if isinstance(r[k], float) else r[k]) for k in ROW_KEYS})
+
+
+def format_table(rows: list[dict]) -> str:
+    head = (f"{'scenario':<10} {'estimator':<10} {'max s px':>10} {'rms s px':>10} {'final s px':>10} {'max z m':>9} "
+            f"{'drift px/s':>10} {'us/step':>8} {'success':>7} {'final px':>9} {'clear m':>7}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['scenario']:<10} {r['estimator']:<10} {r['max_s_error_px']:>10.3g} {r['rms_s_error_px']:>10.3g} "
+            f"{r['final_s_error_px']:>10.3g} {r['max_z_error_m']:>9.2g} {r['drift_px_per_s']:>10.3g} "
+            f"{r['us_per_step']:>8.0f} {str(r['success']):>7} {r['final_feature_error_px']:>9.3g} {r['min_clearance_m']:>7.3f}"
+        )
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    if args.replay:
+        manifest = json.loads(Path(args.replay).read_text())
+        sources, names, quick = manifest["scenarios"], list(manifest["estimators"]), False
+    else:
+        paths = args.scenario or list(DEFAULT_SCENARIOS)
+        sources = [scenarios.load(p).source for p in paths]
+        names, quick = args.estimators or default_estimators(), args.quick
+    out = Path(args.out)
+    rows = run_compare(sources, names, out, quick=quick, seed=args.seed, progress=not args.no_progress,
+                       argv=["visloss", *sys.argv[1:]])
+    print(format_table(rows))
+    print(f"\nwrote {out}/ (summary.csv, summary.json, manifest.json, runs/, figures)")
+    return 0
