@@ -43,6 +43,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help=f"at most {600} steps per run (what CI runs)")
     p.add_argument("--replay", metavar="MANIFEST", help="rerun exactly what a manifest.json describes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("study", help="a study of the reconstruction: ts, duration or sources (data + figure)")
+    p.add_argument("study", choices=["ts", "duration", "sources"])
+    p.add_argument("--out", default=None, help="output folder (default results/study-<name>)")
+    p.add_argument("--estimators", nargs="+", help="names to study (default: every registered estimator)")
+    p.add_argument("--quick", action="store_true", help="a reduced size (what CI runs)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
@@ -56,6 +63,10 @@ def main(argv: list[str] | None = None) -> int:
         from experiments import bench_estimators
 
         return bench_estimators.main(args)
+    if args.command == "study":
+        from experiments import studies
+
+        return studies.main(args)
     if args.command == "compare":
         from experiments import compare
 

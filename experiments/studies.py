@@ -1,0 +1,211 @@
+"""Studies of the reconstruction under total image loss, one command each (``visloss study NAME``).
+
+- ``ts``: open-loop accuracy against the sampling period ``T_s`` (10 to 200 ms),
+  noise-free, for every estimator; log-log with fitted slopes (Euler 1, RK4 4,
+  the closed form at round-off).
+- ``duration``: error against the occlusion duration (0.5 to 20 s) under the
+  error sources of ``exp-like``, on its own motion, Monte Carlo.
+- ``sources``: the loss-window error caused by each error source alone
+  (feature noise, velocity noise, delay, drift, period jitter, calibration
+  errors in ``D_x``, ``C_x``, ``C_y``, ``f``).
+
+Each writes ``<name>.json`` and ``<name>.csv`` (the plotted data) and a
+figure (PNG and PDF) into ``--out``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+import estimators as _estimators
+from experiments import closed_loop, scenario as scenarios
+from experiments.closed_loop import loss_windows
+from experiments.open_loop import ErrorSources, Motion, motion_from_log, reconstruct, synthetic_motion
+from experiments.scenario import Calibration
+from robot.encoders import EncoderModel
+
+STUDIES = ("ts", "duration", "sources")
+
+
+def _names(names):
+    """Every registered estimator that reconstructs, plus hold-last for scale."""
+    return names or _estimators.names()
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _write(out: Path, stem: str, data: dict, rows: list[dict], fig) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"{stem}.json", out / f"{stem}.csv"]
+    paths[0].write_text(json.dumps(data, indent=2, default=lambda o: None))
+    with open(paths[1], "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    fig.tight_layout()
+    for ext in ("png", "pdf"):
+        paths.append(out / f"{stem}.{ext}")
+        fig.savefig(paths[-1], dpi=120)
+    _pyplot().close(fig)
+    return paths
+
+
+def _progress(items, desc, enabled=True):
+    if not enabled:
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, desc=desc, leave=False)
+
+
+def ts_study(out: Path, names=None, quick: bool = False, progress: bool = True) -> dict:
+    """Open-loop error after a 4 s loss against ``T_s``, noise-free, in paper-sim's geometry."""
+    sc = scenarios.load("paper-sim")
+    periods = [0.01, 0.05, 0.2] if quick else [0.01, 0.02, 0.05, 0.1, 0.2]
+    horizon = 4.0
+    rows, slopes = [], {}
+    for name in _progress(_names(names), "study ts", progress):
+        errs = []
+        for T in periods:
+            motion = synthetic_motion(T, horizon, sc.start_pose, sc.start_pan)
+            s_err, _ = reconstruct(sc, name, motion, ErrorSources())
+            errs.append(float(s_err[0, -1]))
+            rows.append({"estimator": name, "T_s": T, "final_s_error_px": errs[-1], "max_s_error_px": float(np.nanmax(s_err))})
+        usable = [(T, e) for T, e in zip(periods, errs) if e > 1e-9]  # above round-off of ~1e-12 px
+        slopes[name] = float(np.polyfit(np.log([T for T, _ in usable]), np.log([e for _, e in usable]), 1)[0]) if len(usable) >= 2 else None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for name in _names(names):
+        T = [r["T_s"] for r in rows if r["estimator"] == name]
+        e = [max(r["final_s_error_px"], 1e-16) for r in rows if r["estimator"] == name]
+        slope = slopes[name]
+        ax.loglog(T, e, "o-", label=f"{name} (slope {slope:.2f})" if slope is not None else f"{name} (round-off)")
+    ax.set_xlabel("sampling period T_s [s]")
+    ax.set_ylabel(f"||s - s~|| after {horizon:.0f} s of loss [px]")
+    ax.set_title("Open-loop accuracy vs T_s (noise-free)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    data = {"horizon_s": horizon, "periods_s": periods, "slopes": slopes, "rows": rows}
+    _write(Path(out), "ts", data, rows, fig)
+    return data
+
+
+def _exp_like_motion(duration: float) -> tuple[scenarios.Scenario, Motion]:
+    """exp-like's own motion from its loss (the hand occlusion) onward, padded with rest to ``duration``."""
+    sc = scenarios.load("exp-like")
+    log = closed_loop.run(sc, "exact")
+    windows = loss_windows(log["visible"])
+    start = windows[-1][0] if windows else 0
+    K = int(round(duration / sc.sample_period))
+    motion = motion_from_log(log, start, K, sc.sample_period)
+    if motion.qdot.shape[0] < K:
+        motion = dataclasses.replace(motion, qdot=np.vstack([motion.qdot, np.zeros((K - motion.qdot.shape[0], 3))]))
+    return sc, motion
+
+
+def duration_study(out: Path, names=None, quick: bool = False, progress: bool = True, draws: int | None = None) -> dict:
+    """Error at the end of an occlusion of 0.5 to 20 s, under exp-like's error sources (Monte Carlo)."""
+    durations = [0.5, 2.0, 10.0, 20.0] if quick else [0.5, 1.0, 2.0, 5.0, 10.0, 20.0]
+    draws = draws or (4 if quick else 32)
+    sc, motion = _exp_like_motion(max(durations))
+    sources = ErrorSources.of(sc)
+    rows = []
+    for name in _progress(_names(names), "study duration", progress):
+        s_err, _ = reconstruct(sc, name, motion, sources, draws=draws, seed=sc.seed)
+        for d in durations:
+            e = s_err[:, int(round(d / sc.sample_period)) - 1]
+            rows.append({"estimator": name, "duration_s": d, "mean_s_error_px": float(np.nanmean(e)),
+                         "p50_s_error_px": float(np.nanpercentile(e, 50)), "p95_s_error_px": float(np.nanpercentile(e, 95)),
+                         "lost_draws": int(np.isnan(e).sum())})
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for name in _names(names):
+        r = [x for x in rows if x["estimator"] == name]
+        d = [x["duration_s"] for x in r]
+        (line,) = ax.loglog(d, [x["p50_s_error_px"] for x in r], "o-", label=name)
+        ax.fill_between(d, [x["p50_s_error_px"] for x in r], [x["p95_s_error_px"] for x in r], color=line.get_color(), alpha=0.15)
+    ax.set_xlabel("occlusion duration [s]")
+    ax.set_ylabel("||s - s~|| at its end [px] (median, band to 95th pct.)")
+    ax.set_title(f"Error vs occlusion duration, exp-like error sources ({draws} draws)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    data = {"draws": draws, "durations_s": durations, "sources": dataclasses.asdict(sources), "rows": rows}
+    _write(Path(out), "duration", data, rows, fig)
+    return data
+
+
+def source_variants(sc: scenarios.Scenario) -> dict[str, ErrorSources]:
+    """Each error source of exp-like alone, and calibration errors of 1 cm (``D_x``, ``C_x``, ``C_y``) and 1 % (``f``)."""
+    enc = sc.encoders
+    return {
+        "none": ErrorSources(),
+        "feature noise": ErrorSources(feature_noise_px=sc.camera.feature_noise_px),
+        "velocity noise": ErrorSources(encoders=EncoderModel(velocity_noise_std=enc.velocity_noise_std)),
+        "delay": ErrorSources(encoders=EncoderModel(delay_steps=enc.delay_steps, delay_fraction=enc.delay_fraction)),
+        "drift": ErrorSources(encoders=EncoderModel(drift=enc.drift)),
+        "period jitter": ErrorSources(sample_period_jitter=sc.sample_period_jitter),
+        "D_x + 1 cm": ErrorSources(calibration=Calibration(Dx=0.01)),
+        "C_x + 1 cm": ErrorSources(calibration=Calibration(Cx=0.01)),
+        "C_y + 1 cm": ErrorSources(calibration=Calibration(Cy=0.01)),
+        "f + 1 %": ErrorSources(calibration=Calibration(f=0.01 * sc.f)),
+    }
+
+
+def sources_study(out: Path, names=None, quick: bool = False, progress: bool = True, draws: int | None = None) -> dict:
+    """RMS ``||s - s~||`` over a 10 s loss of exp-like's motion, each error source alone."""
+    duration = 10.0
+    draws = draws or (4 if quick else 16)
+    sc, motion = _exp_like_motion(duration)
+    variants = source_variants(sc)
+    names = [n for n in _names(names) if not _estimators.get(n).baseline] if names is None else names
+    rows = []
+    for name in _progress(names, "study sources", progress):
+        for label, src in variants.items():
+            s_err, _ = reconstruct(sc, name, motion, src, draws=draws, seed=sc.seed)
+            rms = np.sqrt(np.nanmean(s_err**2, axis=1))
+            rows.append({"estimator": name, "source": label, "rms_s_error_px": float(np.nanmean(rms)),
+                         "max_s_error_px": float(np.nanmax(s_err))})
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    labels = list(variants)
+    width = 0.8 / max(1, len(names))
+    x = np.arange(len(labels))
+    for j, name in enumerate(names):
+        vals = [next(r["rms_s_error_px"] for r in rows if r["estimator"] == name and r["source"] == lab) for lab in labels]
+        ax.bar(x + j * width, np.maximum(vals, 1e-16), width, label=name)
+    ax.set_xticks(x + width * (len(names) - 1) / 2, labels, rotation=30, ha="right")
+    ax.set_yscale("log")
+    ax.set_ylabel(f"RMS ||s - s~|| over a {duration:.0f} s loss [px]")
+    ax.set_title("Contribution of each error source, one at a time (exp-like motion)")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=7, ncol=3)
+    data = {"duration_s": duration, "draws": draws, "rows": rows}
+    _write(Path(out), "sources", data, rows, fig)
+    return data
+
+
+def main(args) -> int:
+    run = {"ts": ts_study, "duration": duration_study, "sources": sources_study}[args.study]
+    out = Path(args.out or f"results/study-{args.study}")
+    data = run(out, names=args.estimators, quick=args.quick, progress=not args.no_progress)
+    rows = data["rows"]
+    keys = list(rows[0])
+    print("  ".join(f"{k:>16}" for k in keys))
+    for r in rows:
+        print("  ".join(f"{v:>16.4g}" if isinstance(v, float) else f"{v!s:>16}" for v in r.values()))
+    if "slopes" in data:
+        print("fitted slopes:", ", ".join(f"{k} {v:.2f}" if v is not None else f"{k} round-off" for k, v in data["slopes"].items()))
+    print(f"wrote {out}/")
+    return 0

@@ -1,0 +1,109 @@
+"""`visloss compare` and the studies, in a reduced size (the full size is the same code with more steps).
+
+Marked slow: CI runs them as they are here (--quick sizes); VISLOSS_FULL=1 is not needed for them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from experiments import cli, compare, studies
+
+pytestmark = pytest.mark.slow
+
+ROW_KEYS = {"scenario", "estimator", "max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m",
+            "rms_z_error_m", "drift_px_per_s", "us_per_step", "success", "final_feature_error_px",
+            "min_clearance_m", "collided"}
+
+
+@pytest.fixture(scope="module")
+def paper_compare(tmp_path_factory):
+    out = tmp_path_factory.mktemp("compare")
+    assert cli.main(["compare", "--quick", "--scenario", "paper-sim", "--out", str(out), "--no-progress"]) == 0
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def test_compare_writes_everything(paper_compare):
+    out, rows = paper_compare
+    for name in ("summary.csv", "summary.json", "manifest.json", "errors_paper-sim.png", "errors_paper-sim.pdf",
+                 "trajectories_paper-sim.png", "bars.png", "bars.pdf"):
+        assert (out / name).is_file(), name
+    assert {r["estimator"] for r in rows} >= {"exact", "euler", "rk4", "casadi", "hold-last"}
+    for r in rows:
+        assert ROW_KEYS <= set(r), set(r) ^ ROW_KEYS
+        assert (out / "runs" / r["scenario"] / r["estimator"] / "log.npz").is_file()
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert {"command", "scenarios", "estimators", "versions", "git"} <= set(manifest)
+    assert manifest["versions"]["numpy"] and "commit" in manifest["git"] and "dirty" in manifest["git"]
+    assert manifest["scenarios"][0]["seed"] == 0
+
+
+def test_paper_sim_ranking_is_what_the_math_predicts(paper_compare):
+    """Noise-free: the closed form and CasADi at (near) round-off, RK4 far below Euler, hold-last worst."""
+    _, rows = paper_compare
+    err = {r["estimator"]: r["max_s_error_px"] for r in rows}
+    # exact: ~1e-12 px observed (round-off over 200 steps); casadi: its 1e-12 tolerance over 200 steps, ~1e-7 px
+    assert err["exact"] < 1e-9
+    assert err["casadi"] < 1e-5
+    # one RK4 step is O(T^5) per period: observed ~1e-7 px against ~0.5 px for Euler
+    assert err["rk4"] < 1e-3 * err["euler"]
+    assert err["hold-last"] == max(err.values())
+    assert err["hold-last"] > 1e3 * err["euler"]
+    for r in rows:  # --quick stops at 600 steps, before the task ends: only safety is asserted here
+        assert not r["collided"] and r["min_clearance_m"] > 0.30
+
+
+def test_rerun_and_replay_are_bit_identical(tmp_path):
+    """Same seed, same numbers (timings excepted); the manifest replays the same run."""
+    args = ["compare", "--quick", "--scenario", "exp-like", "--estimators", "exact", "euler", "--no-progress"]
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    assert cli.main([*args, "--out", str(a)]) == 0
+    assert cli.main([*args, "--out", str(b)]) == 0
+    assert cli.main(["compare", "--replay", str(a / "manifest.json"), "--out", str(c), "--no-progress"]) == 0
+
+    def numbers(folder):
+        return [{k: v for k, v in r.items() if k != "us_per_step"} for r in json.loads((folder / "summary.json").read_text())]
+
+    assert numbers(a) == numbers(b) == numbers(c)
+
+
+def test_a_users_scenario_file_and_a_bad_one(tmp_path):
+    src = (compare.scenarios.SCENARIO_DIR / "paper-sim.toml").read_text()
+    good = tmp_path / "mine.toml"
+    good.write_text(src.replace('name = "paper-sim"', 'name = "mine"').replace("max_steps = 1200", "max_steps = 80"))
+    out = tmp_path / "out"
+    assert cli.main(["compare", "--scenario", str(good), "--estimators", "exact", "--out", str(out), "--no-progress"]) == 0
+    assert json.loads((out / "summary.json").read_text())[0]["scenario"] == "mine"
+    bad = tmp_path / "bad.toml"
+    bad.write_text(src.replace("max_steps = 1200", 'max_steps = "many"'))
+    with pytest.raises(compare.scenarios.ScenarioError, match="max_steps"):
+        cli.main(["compare", "--scenario", str(bad), "--out", str(tmp_path / "never"), "--no-progress"])
+    assert not (tmp_path / "never").exists()  # reported before anything ran
+
+
+def test_ts_study_slopes(tmp_path):
+    """Open loop, noise-free: Euler's global error is O(T), RK4's O(T^4), the closed form at round-off."""
+    data = studies.ts_study(tmp_path, names=["exact", "euler", "rk4"], quick=True, progress=False)
+    assert data["slopes"]["euler"] == pytest.approx(1.0, abs=0.15)
+    assert data["slopes"]["rk4"] == pytest.approx(4.0, abs=0.5)
+    assert data["slopes"]["exact"] is None  # every error below 1e-9 px
+    assert max(r["final_s_error_px"] for r in data["rows"] if r["estimator"] == "exact") < 1e-9
+    for ext in ("json", "csv", "png", "pdf"):
+        assert (tmp_path / f"ts.{ext}").is_file()
+
+
+def test_duration_and_sources_studies(tmp_path):
+    d = studies.duration_study(tmp_path, names=["exact", "hold-last"], quick=True, progress=False, draws=3)
+    by = {(r["estimator"], r["duration_s"]): r["mean_s_error_px"] for r in d["rows"]}
+    # under exp-like noise the closed form beats holding the last image by far after 10 s
+    assert by[("exact", 10.0)] < 0.1 * by[("hold-last", 10.0)]
+    assert all(math.isfinite(v) for v in by.values())
+    s = studies.sources_study(tmp_path, names=["exact"], quick=True, progress=False, draws=2)
+    rms = {r["source"]: r["rms_s_error_px"] for r in s["rows"]}
+    assert rms["none"] < 1e-9  # no source, no error: the closed form is exact
+    assert all(rms[k] > 1e-3 for k in rms if k != "none")  # every source shows
+    for stem in ("duration", "sources"):
+        assert (tmp_path / f"{stem}.png").is_file() and (tmp_path / f"{stem}.csv").is_file()
