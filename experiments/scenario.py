@@ -271,10 +271,12 @@ def from_dict(data: dict) -> Scenario:
             if len(given) != 3:
                 raise ScenarioError(f"[control] needs all of {', '.join(keys)} together, got {', '.join(given)}")
             vals = [_coerce(f"control.{k}", ctl.pop(k), float) for k in keys]
-            try:
-                env[name] = Envelopes(*vals, name=keys[0][0])
-            except ValueError as exc:
-                raise ScenarioError(f"[control]: {exc}") from None
+            if not 0 <= vals[0] < vals[1] < vals[2]:
+                raise ScenarioError(
+                    f"control.{keys[0]}, control.{keys[1]}, control.{keys[2]} must satisfy 0 <= {keys[0]} < {keys[1]} < {keys[2]}, "
+                    f"got {keys[0]} = {vals[0]!r}, {keys[1]} = {vals[1]!r}, {keys[2]} = {vals[2]!r}"
+                )
+            env[name] = Envelopes(*vals, name=keys[0][0])
     control = _build(ControlParams, "control", ctl, skip=("collision", "occlusion"))
     if env:
         control = dataclasses.replace(control, **env)
