@@ -88,11 +88,61 @@ def report(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int = 0) -> list[dict]:
+    """Point-steps per second of ``exact`` (numpy) and ``exact-jax`` against the batch size.
+
+    ``exact-jax`` is timed twice: through the estimator interface (numpy in and out,
+    checks included) and as the bare jitted kernel on arrays already in JAX (what a
+    JAX program would call). Its first call at each shape compiles: that time is
+    reported apart from the steady state.
+    """
+    from estimators.exact_jax import _batched, _jax
+
+    jax, jnp = _jax()
+    rng = np.random.default_rng(seed)
+    exact, ejax = estimators.create("exact"), estimators.create("exact-jax")
+    g = exact.geometry
+    rows = []
+    for B in sizes:
+        P = np.array([random_state(rng, N_POINTS) for _ in range(min(B, 1000))])
+        P = np.resize(P, (B, 3 * N_POINTS))
+        Q = np.column_stack([rng.uniform(-0.5, 0.5, B), rng.uniform(-1, 1, B), rng.uniform(-1, 1, B)])
+        TH = rng.uniform(-1.2, 1.2, B)
+        rounds = 3 if B >= 100_000 else 5
+        repeat = max(1, 20_000 // B)
+        t_np = _median_time(lambda: exact.propagate(P, Q, TH, DT), repeat, rounds)
+        t0 = time.perf_counter()
+        ejax.propagate(P, Q, TH, DT)
+        first = time.perf_counter() - t0
+        t_jx = _median_time(lambda: ejax.propagate(P, Q, TH, DT), repeat, rounds)
+        with jax.enable_x64(True):
+            args = (jnp.asarray(P), jnp.asarray(Q), jnp.asarray(TH), jnp.full(B, DT), (g.Dx, g.Cx, g.Cy, exact.f))
+            kernel = _batched()
+            jax.block_until_ready(kernel(*args))
+            t_k = _median_time(lambda: jax.block_until_ready(kernel(*args)), repeat, rounds)
+        rows.append({"B": B, "numpy": B * N_POINTS / t_np, "jax_interface": B * N_POINTS / t_jx,
+                     "jax_kernel": B * N_POINTS / t_k, "compile_s": max(first - t_jx, 0.0)})
+    return rows
+
+
+def sweep_report(rows: list[dict]) -> str:
+    head = f"{'B':>9} {'exact numpy':>13} {'exact-jax':>13} {'jax kernel':>13} {'jax/numpy':>10} {'compile s':>10}"
+    lines = ["point-steps per second, n = 9 (exact-jax: via the interface; kernel: jitted, arrays in JAX)", head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['B']:>9d} {r['numpy']:>13.3g} {r['jax_interface']:>13.3g} {r['jax_kernel']:>13.3g} "
+                     f"{r['jax_interface'] / r['numpy']:>10.2f} {r['compile_s']:>10.3f}")
+    return "\n".join(lines)
+
+
 def main(args=None) -> int:
     if args is None or isinstance(args, list):
         parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
         add_arguments(parser)
         args = parser.parse_args(args)
+    if args.sweep:
+        sizes = (1, 100, 10_000) if args.quick else (1, 10, 100, 1_000, 10_000, 100_000, 1_000_000)
+        print(sweep_report(batch_sweep(sizes, seed=args.seed)))
+        return 0
     batch = 2000 if args.quick else args.batch
     print(report(run(batch=batch, seed=args.seed, names=args.estimators)))
     return 0
@@ -102,7 +152,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", type=int, default=100_000, help="batch size B (default 1e5)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--estimators", nargs="+", help="names to time (default: all registered)")
-    parser.add_argument("--quick", action="store_true", help="B = 2000, for a smoke test")
+    parser.add_argument("--quick", action="store_true", help="B = 2000 (or a short sweep), for a smoke test")
+    parser.add_argument("--sweep", action="store_true", help="exact vs exact-jax point-steps/s for B = 1 .. 1e6")
 
 
 if __name__ == "__main__":

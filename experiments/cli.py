@@ -44,6 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replay", metavar="MANIFEST", help="rerun exactly what a manifest.json describes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    p = sub.add_parser("sensitivity", help="first-order ranking of the error sources of a scenario's loss (JAX)")
+    p.add_argument("--scenario", default="exp-like", help="built-in name or TOML file (default exp-like)")
+    p.add_argument("--out", default=None, help="output folder (default results/sensitivity-<scenario>)")
+    p.add_argument("--quick", action="store_true", help="a 100-step window instead of 300")
+
     p = sub.add_parser("study", help="a study of the reconstruction: ts, duration or sources (data + figure)")
     p.add_argument("study", choices=["ts", "duration", "sources"])
     p.add_argument("--out", default=None, help="output folder (default results/study-<name>)")
@@ -63,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
         from experiments import bench_estimators
 
         return bench_estimators.main(args)
+    if args.command == "sensitivity":
+        from experiments import sensitivity
+
+        return sensitivity.main(args)
     if args.command == "study":
         from experiments import studies
 

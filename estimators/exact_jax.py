@@ -1,0 +1,132 @@
+"""``exact-jax``: the stable closed form of :mod:`estimators.exact` in JAX, jit-compiled and vmapped.
+
+The coefficients of the one-period map are the same function as in the numpy
+estimator (:func:`estimators.exact.flow_coefficients`, written once for any
+array module), evaluated with ``jax.numpy``; only the per-point affine map is
+restated here (:func:`_map`, one code path for one sample and for batches).
+Everything runs in float64.
+
+float64 without surprises: JAX's ``jax_enable_x64`` flag is global and off by
+default. This module never flips it; every computation here runs inside
+``jax.enable_x64(True)``, a thread-local context manager, so a user's own JAX
+code keeps whatever precision it had. To use :func:`flow` or
+:func:`rollout` in your own JAX code, call them inside ``jax.enable_x64(True)``
+(or set ``JAX_ENABLE_X64=1`` before importing JAX).
+
+JAX is imported lazily (about 1 s): importing :mod:`estimators` does not import it.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from estimators.base import Estimator
+from estimators.exact import _check_depth_within_period, flow_coefficients
+
+
+@functools.cache
+def _jax():
+    import jax
+    import jax.numpy as jnp
+
+    return jax, jnp
+
+
+def _sinc(u):
+    _, jnp = _jax()
+    return jnp.sinc(u / jnp.pi)  # jnp.sinc has the right derivatives at 0
+
+
+def _map(psi, qdot, theta, dt, params):
+    """The per-point affine map on any leading batch shape: ``(X1, Y1, z1, suspect)``.
+
+    ``suspect`` is True where the depth screen of :mod:`estimators.exact` cannot
+    prove ``z > 0`` over the period.
+    """
+    _, jnp = _jax()
+    Dx, Cx, Cy, f = params
+    n = psi.shape[-1] // 3
+    X, Y, z = psi[..., 0 : 2 * n : 2], psi[..., 1 : 2 * n : 2], psi[..., 2 * n :]
+    v, w, p = qdot[..., 0], qdot[..., 1], qdot[..., 2]
+    coeffs = flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, jnp.sin, jnp.cos, _sinc)
+    ca, sa, bz, by, A, gnorm = (jnp.expand_dims(c, -1) for c in coeffs)
+    dtn = jnp.expand_dims(dt, -1)
+    z1 = z * (ca + sa * Y / f) + bz
+    Y1 = (z * (ca * Y - sa * f) + f * by) / z1
+    X1 = X * z / z1
+    absA = jnp.abs(A)
+    slope0 = jnp.abs(jnp.expand_dims(v, -1)) + jnp.abs(jnp.expand_dims(w, -1)) * jnp.abs(Dx) + absA * (
+        2 * jnp.abs(Cy) + jnp.abs(Cx) + jnp.abs(Cy) + gnorm * dtn
+    )
+    suspect = jnp.any(z1 <= slope0 * dtn + z * (absA * dtn - 1.0 + absA * dtn / f * jnp.abs(Y)), axis=-1)
+    return X1, Y1, z1, suspect
+
+
+def flow(psi, qdot, theta, dt, params):
+    """One sample: ``psi(t_k + dt)`` of eq. (5)-(6), stable form; ``params = (Dx, Cx, Cy, f)``.
+
+    Returns ``(psi1, suspect)``; differentiable in every argument.
+    """
+    _, jnp = _jax()
+    X1, Y1, z1, suspect = _map(psi, qdot, theta, dt, params)
+    return jnp.concatenate([jnp.stack([X1, Y1], axis=-1).reshape(-1), z1]), suspect
+
+
+@functools.cache
+def _batched():
+    # Components out, interleaved by numpy: fusing the interleave into the kernel made XLA
+    # recompute the per-sample coefficients for every output element (4x slower).
+    jax, _ = _jax()
+    return jax.jit(_map)
+
+
+def rollout(psi0, qdots, thetas, dts, params):
+    """Reconstructed ``psi`` after each of ``m`` periods of loss: ``(m, 3n)``, through a ``lax.scan``.
+
+    ``qdots`` ``(m, 3)`` are the velocities the estimator is given, ``thetas``
+    ``(m,)`` the pan angles it reads at the start of each period (eq. 5: known
+    from the encoder), ``dts`` ``(m,)`` the periods it assumes and
+    ``params = (Dx, Cx, Cy, f)`` its calibration. Differentiate it with ``jax.jacfwd``.
+    """
+    jax, _ = _jax()
+
+    def step(psi, inputs):
+        q, theta, dt = inputs
+        psi1, _ = flow(psi, q, theta, dt, params)
+        return psi1, psi1
+
+    _, trajectory = jax.lax.scan(step, psi0, (qdots, thetas, dts))
+    return trajectory
+
+
+class ExactJaxEstimator(Estimator):
+    """The exact flow in JAX (float64, jit, vmap); same numbers as ``exact`` to ~1e-15."""
+
+    name = "exact-jax"
+    order = None
+    exact = True
+    batched = True
+    differentiable = True
+    provides_covariance = False
+
+    def _propagate(self, psi, qdot, theta, dt):
+        jax, jnp = _jax()
+        B = psi.shape[0]
+        g = self.geometry
+        n = psi.shape[1] // 3
+        with jax.enable_x64(True):
+            X1, Y1, z1, suspect = _batched()(
+                jnp.asarray(psi),
+                jnp.asarray(np.broadcast_to(qdot, (B, 3))),
+                jnp.asarray(np.broadcast_to(theta, (B,))),
+                jnp.asarray(np.broadcast_to(dt, (B,))),
+                (g.Dx, g.Cx, g.Cy, self.f),
+            )
+            out = np.empty_like(psi)
+            out[:, 0 : 2 * n : 2], out[:, 1 : 2 * n : 2], out[:, 2 * n :] = X1, Y1, z1
+            suspect = np.asarray(suspect)
+        if suspect.any():
+            _check_depth_within_period(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f, np.flatnonzero(suspect))
+        return out
