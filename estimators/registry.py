@@ -28,6 +28,7 @@ _BUILTINS: dict[str, str] = {
     "casadi": "estimators.casadi_cvodes:CasadiEstimator",
     "scipy": "estimators.scipy_ivp:ScipyEstimator",
     "hold-last": "estimators.hold_last:HoldLastEstimator",
+    "exact-jax": "estimators.exact_jax:ExactJaxEstimator",
 }
 
 _registry: dict[str, str | Callable[..., Any]] = dict(_BUILTINS)
