@@ -44,6 +44,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replay", metavar="MANIFEST", help="rerun exactly what a manifest.json describes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    p = sub.add_parser("sweep", help="a Monte Carlo campaign on Dask (`visloss sweep SPEC.toml`, `visloss sweep report DIR`)")
+    p.add_argument("args", nargs="+", metavar="SPEC.toml | report DIR")
+    p.add_argument("--out", default=None, help="sweep folder (default results/sweep-<name>)")
+    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster)")
+    p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     p = sub.add_parser("sensitivity", help="first-order ranking of the error sources of a scenario's loss (JAX)")
     p.add_argument("--scenario", default="exp-like", help="built-in name or TOML file (default exp-like)")
     p.add_argument("--out", default=None, help="output folder (default results/sensitivity-<scenario>)")
@@ -68,6 +75,10 @@ def main(argv: list[str] | None = None) -> int:
         from experiments import bench_estimators
 
         return bench_estimators.main(args)
+    if args.command == "sweep":
+        from experiments import sweep
+
+        return sweep.main(args)
     if args.command == "sensitivity":
         from experiments import sensitivity
 

@@ -226,7 +226,10 @@ def from_dict(data: dict) -> Scenario:
 
     cam = dict(data.get("camera", {}))
     noise = cam.pop("feature_noise_px", 0.0)
-    camera = CameraSensor(_build(PinholeCamera, "camera", cam), _coerce("camera.feature_noise_px", noise, float),
+    noise = _coerce("camera.feature_noise_px", noise, float)
+    if not noise >= 0:
+        raise ScenarioError(f"camera.feature_noise_px must be >= 0 pixels, got {noise!r}")
+    camera = CameraSensor(_build(PinholeCamera, "camera", cam), noise,
                           tuple(_build(ImageFailure, f"failures[{i}]", fl) for i, fl in enumerate(data.get("failures", []))))
 
     lm = dict(data.get("landmark", {}))
