@@ -1,0 +1,54 @@
+"""Benchmark: closed-loop runs per second of ``visloss sweep`` with 1 and 2 workers, and the parallel efficiency.
+
+``python -m experiments.bench_sweep [--runs N]``. Each measurement is a fresh
+sweep folder (nothing to resume) on a fresh LocalCluster; cluster start-up is
+timed apart. Run it on an otherwise idle machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from experiments import sweep
+
+
+def spec(runs: int) -> dict:
+    return {"name": "bench", "scenario": "paper-sim", "estimators": ["exact"], "seeds": runs, "runs_per_task": 2,
+            "max_steps": 400}
+
+
+def measure(workers: int, runs: int) -> dict:
+    from dask.distributed import Client, LocalCluster
+
+    t0 = time.perf_counter()
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = Client(cluster)
+    client.run(lambda: __import__("experiments.closed_loop"))  # warm the workers' imports
+    startup = time.perf_counter() - t0
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            stats = sweep.run_sweep(spec(runs), Path(tmp), client=client, progress=False)
+    finally:
+        client.close()
+        cluster.close()
+    return {"workers": workers, "runs": stats.runs, "seconds": stats.seconds, "runs_per_s": stats.runs_per_second,
+            "startup_s": startup}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=24)
+    args = parser.parse_args(argv)
+    rows = [measure(w, args.runs) for w in (1, 2)]
+    for r in rows:
+        print(f"{r['workers']} worker(s): {r['runs']} runs in {r['seconds']:.2f} s = {r['runs_per_s']:.2f} runs/s "
+              f"(cluster start-up {r['startup_s']:.2f} s, not counted)")
+    print(f"speed-up with 2 workers: {rows[1]['runs_per_s'] / rows[0]['runs_per_s']:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
