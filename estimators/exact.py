@@ -122,8 +122,7 @@ def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) ->
     validated (finite, ``z > 0``, ``dt > 0``). Raises
     :class:`~estimators.base.DepthCrossingError` if a depth reaches 0 within the period.
     """
-    B, n3 = psi.shape
-    n = n3 // 3
+    B = psi.shape[0]
     coeffs = flow_coefficients(
         qdot[:, 0], qdot[:, 1], qdot[:, 2], theta, dt, Dx, Cx, Cy, np.sin, np.cos, _sinc_array
     )

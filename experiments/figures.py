@@ -8,16 +8,8 @@ import numpy as np
 
 from experiments.closed_loop import RunLog, estimation_errors, loss_windows
 from experiments.scenario import Scenario
+from experiments.plotting import pyplot as _pyplot, save_figure
 from robot.world import CircularObstacle, Wall
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _shade_losses(ax, log: RunLog, T: float) -> None:
@@ -90,12 +82,7 @@ def run_figures(log: RunLog, scenario: Scenario, out: Path) -> list[Path]:
     paths = []
 
     def save(fig, stem):
-        fig.tight_layout()
-        for ext in ("png", "pdf"):
-            path = out / f"{stem}.{ext}"
-            fig.savefig(path, dpi=120)
-            paths.append(path)
-        plt.close(fig)
+        paths.extend(save_figure(fig, out, stem))
 
     save(trajectory_figure(log, scenario), "trajectory")
 
@@ -157,12 +144,7 @@ def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dic
     paths = []
 
     def save(fig, stem):
-        fig.tight_layout()
-        for ext in ("png", "pdf"):
-            path = out / f"{stem}.{ext}"
-            fig.savefig(path, dpi=120)
-            paths.append(path)
-        plt.close(fig)
+        paths.extend(save_figure(fig, out, stem))
 
     for sc in scenario_list:
         runs = [(name, log) for (scn, name), log in logs.items() if scn == sc.name]

@@ -25,7 +25,6 @@ compares it with a seeded Monte Carlo of the true error.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +34,6 @@ import numpy as np
 from experiments import closed_loop, scenario as scenarios
 from experiments.closed_loop import loss_windows
 from experiments.open_loop import ErrorSources, Motion, motion_from_log, reconstruct
-from robot.encoders import EncoderModel
 from robot.landmark import camera_coordinates
 from robot.kinematics import move
 
@@ -157,11 +155,9 @@ def scenario_motion(scenario: scenarios.Scenario, max_steps: int = 300) -> Motio
 
 
 def main(args) -> int:
-    import matplotlib
+    from experiments.plotting import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     sc = scenarios.load(args.scenario)
     motion = scenario_motion(sc, 100 if args.quick else 300)
     J = jacobians(sc, motion)
@@ -190,9 +186,7 @@ def main(args) -> int:
     axes[1].set_ylabel("contribution to ||s - s~|| [px]")
     axes[1].grid(True, which="both", alpha=0.3)
     axes[1].legend(fontsize=7)
-    fig.tight_layout()
-    for ext in ("png", "pdf"):
-        fig.savefig(out / f"sensitivity.{ext}", dpi=120)
+    save_figure(fig, out, "sensitivity")
     for r in rows:
         print(f"{r['source']:<18} after {t[-1]:5.1f} s: {r['final_px']:10.4g} px   rms {r['rms_px']:10.4g} px")
     print(f"wrote {out}/")

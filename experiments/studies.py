@@ -26,6 +26,7 @@ import estimators as _estimators
 from experiments import closed_loop, scenario as scenarios
 from experiments.closed_loop import loss_windows
 from experiments.open_loop import ErrorSources, Motion, motion_from_log, reconstruct, synthetic_motion
+from experiments.plotting import pyplot as _pyplot, save_figure
 from experiments.scenario import Calibration
 from robot.encoders import EncoderModel
 
@@ -37,15 +38,6 @@ def _names(names):
     return names or _estimators.names()
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _write(out: Path, stem: str, data: dict, rows: list[dict], fig) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{stem}.json", out / f"{stem}.csv"]
@@ -54,12 +46,7 @@ def _write(out: Path, stem: str, data: dict, rows: list[dict], fig) -> list[Path
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    fig.tight_layout()
-    for ext in ("png", "pdf"):
-        paths.append(out / f"{stem}.{ext}")
-        fig.savefig(paths[-1], dpi=120)
-    _pyplot().close(fig)
-    return paths
+    return paths + save_figure(fig, out, stem)
 
 
 def _progress(items, desc, enabled=True):

@@ -324,11 +324,9 @@ def table(out: Path):
 
 def report(out: Path) -> list[Path]:
     """Aggregated table (CSV) and figures: per estimator, error vs occlusion duration and vs each parameter."""
-    import matplotlib
+    from experiments.plotting import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     out = Path(out)
     spec = json.loads((out / "spec.json").read_text())
     df = table(out)
@@ -350,11 +348,7 @@ def report(out: Path) -> list[Path]:
     df.to_csv(paths[1], index=False)
 
     def save(fig, stem):
-        fig.tight_layout()
-        for ext in ("png", "pdf"):
-            paths.append(out / f"{stem}.{ext}")
-            fig.savefig(paths[-1], dpi=120)
-        plt.close(fig)
+        paths.extend(save_figure(fig, out, stem))
 
     axes_x = [("loss_duration_s", "occlusion duration [s]")] + [(p, p) for p in params if p != "loss_duration_s"]
     for x, label in axes_x:

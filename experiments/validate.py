@@ -116,11 +116,9 @@ def format_table(rows: list[ValidationRow]) -> str:
 
 
 def write_results(rows: list[ValidationRow], orders: dict, out: Path, config: dict) -> list[Path]:
-    import matplotlib
+    from experiments.plotting import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "validate.json", out / "validate.csv"]
     paths[0].write_text(json.dumps({"config": config, "rows": [asdict(r) for r in rows], "convergence": orders}, indent=2))
@@ -138,13 +136,7 @@ def write_results(rows: list[ValidationRow], orders: dict, out: Path, config: di
     ax.set_title("Convergence of the numerical schemes")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    for ext in ("png", "pdf"):
-        path = out / f"convergence.{ext}"
-        fig.savefig(path, dpi=120)
-        paths.append(path)
-    plt.close(fig)
-    return paths
+    return paths + save_figure(fig, out, "convergence")
 
 
 def main(args) -> int:

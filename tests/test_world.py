@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 
 from experiments import scenario as scenarios
-from robot.camera import PinholeCamera
 from robot.encoders import EncoderModel, Encoders
-from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
+from robot.geometry import PAPER_SIM_GEOMETRY
 from robot.landmark import Landmark
 from robot.platform import PlatformLimits
 from robot.sonar import SonarRing
