@@ -28,6 +28,8 @@ _BUILTINS: dict[str, str] = {
     "casadi": "estimators.casadi_cvodes:CasadiEstimator",
     "scipy": "estimators.scipy_ivp:ScipyEstimator",
     "hold-last": "estimators.hold_last:HoldLastEstimator",
+    "ekf": "estimators.ekf:EKFEstimator",
+    "ukf": "estimators.ekf:UKFEstimator",
     "exact-jax": "estimators.exact_jax:ExactJaxEstimator",
 }
 

@@ -30,7 +30,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimator", default="exact", help="registered estimator name (default exact)")
     p.add_argument("--out", default=None, help="output folder (default results/run-<scenario>-<estimator>)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--measurement", choices=["geometric", "image"], default=None,
+                   help="exact projections, or rendered images through the pipeline of Fig. 5 (default: the scenario's)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--frames", action="store_true", help="also draw rendered frames with the detections (frames.png/pdf)")
+    p.add_argument("--gif", action="store_true", help="also write an animated GIF of the rendered run (run.gif)")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
 
@@ -41,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimators", nargs="+", help="names to compare (default: every registered estimator)")
     p.add_argument("--seed", type=int, default=None, help="override every scenario's seed")
     p.add_argument("--quick", action="store_true", help=f"at most {600} steps per run (what CI runs)")
+    p.add_argument("--measurement", choices=["geometric", "image"], default=None,
+                   help="override every scenario's measurement (image: rendered frames through the pipeline)")
     p.add_argument("--replay", metavar="MANIFEST", help="rerun exactly what a manifest.json describes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -56,8 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output folder (default results/sensitivity-<scenario>)")
     p.add_argument("--quick", action="store_true", help="a 100-step window instead of 300")
 
-    p = sub.add_parser("study", help="a study of the reconstruction: ts, duration or sources (data + figure)")
-    p.add_argument("study", choices=["ts", "duration", "sources"])
+    p = sub.add_parser("study", help="a study of the reconstruction: ts, duration, sources or depth (data + figure)")
+    p.add_argument("study", choices=["ts", "duration", "sources", "depth"])
     p.add_argument("--out", default=None, help="output folder (default results/study-<name>)")
     p.add_argument("--estimators", nargs="+", help="names to study (default: every registered estimator)")
     p.add_argument("--quick", action="store_true", help="a reduced size (what CI runs)")

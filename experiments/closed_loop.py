@@ -12,6 +12,15 @@ estimated while hidden) stay within ``stop_threshold_px`` of ``s*`` for 10
 steps, counting only the part of the error in the range of ``L(s*)`` (what
 eq. (7) regulates); it succeeds if the true features are then within
 ``success_threshold_px`` and nothing collided.
+
+Depth (the scenario's ``depth``): while the landmark is seen the estimator
+is given the true depths (``"oracle"``), the user's constant guess
+``depth_guess`` (``"fixed"``), or the running estimate of a companion EKF
+(``"ekf"``; :func:`depth_filter`) that starts from ``depth_guess``, is
+updated with the same features and predicted with the same encoder
+velocities; an estimator that learns depth itself (a filter declaring
+``learns_depth``, created here by name) is given none and starts from
+``depth_guess``.
 """
 
 from __future__ import annotations
@@ -25,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 import estimators as _estimators
-from estimators.base import DepthCrossingError
+from estimators.base import DepthCrossingError, Measurement
 from control.controller import SensorInput, SwitchingController
 from experiments.scenario import Scenario, to_config
 from robot.encoders import Encoders
@@ -81,13 +90,42 @@ def _json_default(obj):
     raise TypeError(f"not JSON serializable: {type(obj).__name__}")
 
 
+def filter_options(scenario: Scenario) -> dict:
+    """Noise options for a filter (``ekf``/``ukf``) from the scenario's sensors (the depth filter's tuning)."""
+    return {"velocity_noise_std": tuple(scenario.encoders.velocity_noise_std),
+            "period_jitter_std": scenario.sample_period_jitter,
+            # a noise-free camera still needs R > 0: 0.1 px
+            "feature_noise_px": scenario.camera.feature_noise_px or 0.1,
+            "pixels_per_unit": scenario.camera.camera.pixels_per_unit}
+
+
+def depth_filter(scenario: Scenario):
+    """The companion EKF of ``depth = "ekf"``: the robot's model, the scenario's sensors, ``depth_guess``."""
+    from estimators.ekf import EKFEstimator
+
+    model, f_model = scenario.model_geometry()
+    return EKFEstimator(model, f=f_model, depth_guess=scenario.depth_guess, **filter_options(scenario))
+
+
 def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress: bool = False) -> RunLog:
     """One closed-loop run of ``scenario`` with ``estimator`` (a registered name or an instance)."""
     seed = scenario.seed if seed is None else seed
     rng = np.random.default_rng(seed)
     geometry, T = scenario.geometry, scenario.sample_period
     model, f_model = scenario.model_geometry()  # what the robot believes (calibration errors)
-    est = _estimators.create(estimator, geometry=model, f=f_model) if isinstance(estimator, str) else estimator
+    learns = scenario.depth == "ekf" and isinstance(estimator, str) and getattr(_estimators.get(estimator), "learns_depth", False)
+    if isinstance(estimator, str):
+        options = {"geometry": model, "f": f_model}
+        if _estimators.get(estimator).provides_covariance:
+            options.update(filter_options(scenario))  # a filter is tuned to the scenario's sensors
+        if learns:
+            options["depth_guess"] = scenario.depth_guess
+        est = _estimators.create(estimator, **options)
+    else:
+        est = estimator
+        learns = scenario.depth == "ekf" and getattr(est, "learns_depth", False)
+    companion = depth_filter(scenario) if scenario.depth == "ekf" and not learns else None
+    companion_state = None
     label = estimator if isinstance(estimator, str) else (type(est).name or type(est).__name__)
     s_star, z_star = scenario.desired_features()
     controller = SwitchingController(est, s_star, z_star, model, f_model, scenario.control)
@@ -112,18 +150,35 @@ def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress
         from tqdm import tqdm
 
         iterator = tqdm(iterator, desc=f"{scenario.name}/{label}", unit="step", leave=False)
+    if scenario.measurement == "image":
+        from robot.image_pipeline import observe_image as observe
+    else:
+        observe = type(scenario.camera).observe
     for k in iterator:
         c0 = time.perf_counter()
         hidden = hand_from is not None and k >= hand_from
-        obs = scenario.camera.observe(scenario.world, scenario.landmark, platform.pose, platform.theta, geometry, k, rng, hidden)
+        obs = observe(scenario.camera, scenario.world, scenario.landmark, platform.pose, platform.theta, geometry, k, rng, hidden)
         if not (obs.z_true > 0).all():
             # A landmark point went behind the camera: it has no image any more, the task is lost.
             aborted = f"step {k}: a landmark point is behind the camera"
             break
         sonar = scenario.sonar.read(scenario.world, platform.pose, scenario.limits.radius, rng)
         theta_meas = encoders.read_pan(platform.theta, rng)
-        sensors = SensorInput(obs.s, obs.visible, obs.z_true if obs.visible.any() else None,
-                              sonar.d_coll, sonar.alpha, obs.d_occ, theta_meas)
+        if companion is not None:
+            seen = Measurement(obs.s, obs.visible)
+            if companion_state is None:
+                companion_state = companion.reset(seen)
+            elif obs.visible.any():
+                companion_state = companion.update(companion_state, seen)
+        if not obs.visible.any() or learns:
+            depth = None
+        elif scenario.depth == "fixed":
+            depth = np.full(n, scenario.depth_guess)
+        elif companion is not None:
+            depth = companion_state.psi[2 * n :].copy()
+        else:
+            depth = obs.z_true
+        sensors = SensorInput(obs.s, obs.visible, depth, sonar.d_coll, sonar.alpha, obs.d_occ, theta_meas)
         c1 = time.perf_counter()
         out, cstate = controller.command(cstate, sensors, T)
         c2 = time.perf_counter()
@@ -154,6 +209,8 @@ def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress
         c4 = time.perf_counter()
         try:
             cstate = controller.propagate(cstate, q_meas, theta_meas, T)
+            if companion is not None:
+                companion_state = companion.predict(companion_state, q_meas, theta_meas, T)
         except DepthCrossingError as exc:
             # The reconstruction put a point behind the camera: the task cannot go on from it.
             aborted = f"step {k}: {exc}"

@@ -109,7 +109,8 @@ def versions() -> dict:
 
 
 def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick: bool = False,
-                seed: int | None = None, progress: bool = True, argv: list[str] | None = None) -> list[dict]:
+                seed: int | None = None, progress: bool = True, argv: list[str] | None = None,
+                measurement: str | None = None) -> list[dict]:
     """Run every scenario (given as parsed TOML dicts) with every estimator; write everything into ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -120,6 +121,8 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
             src["max_steps"] = min(int(src.get("max_steps", QUICK_MAX_STEPS)), QUICK_MAX_STEPS)
         if seed is not None:
             src["seed"] = seed
+        if measurement is not None:
+            src["measurement"] = measurement
         built.append(scenarios.from_dict(src))  # every scenario is checked before anything runs
     for name in names:
         _estimators.get(name)  # unknown names fail here, listing the valid ones
@@ -184,7 +187,7 @@ def main(args) -> int:
         names, quick = args.estimators or default_estimators(), args.quick
     out = Path(args.out)
     rows = run_compare(sources, names, out, quick=quick, seed=args.seed, progress=not args.no_progress,
-                       argv=["visloss", *sys.argv[1:]])
+                       argv=["visloss", *sys.argv[1:]], measurement=None if args.replay else args.measurement)
     print(format_table(rows))
     print(f"\nwrote {out}/ (summary.csv, summary.json, manifest.json, runs/, figures)")
     return 0

@@ -30,6 +30,8 @@ def summary(m: dict) -> str:
 
 def main(args) -> int:
     sc = scenarios.load(args.scenario)
+    if args.measurement:
+        sc = scenarios.with_fields(sc, measurement=args.measurement)
     out = Path(args.out or f"results/run-{sc.name}-{args.estimator}")
     log = closed_loop.run(sc, args.estimator, seed=args.seed, progress=True)
     m = closed_loop.save_run(log, sc, out)
@@ -37,6 +39,13 @@ def main(args) -> int:
         from experiments.figures import run_figures
 
         run_figures(log, sc, out)
+    if args.frames or args.gif:
+        from experiments import frames
+
+        if args.frames:
+            frames.frames_figure(sc, log, None, out / "frames")
+        if args.gif:
+            frames.animate(sc, log, out / "run.gif")
     print(summary(m))
     print(f"wrote {out}/")
     return 0

@@ -4,11 +4,19 @@ A scenario file has top-level keys ``name``, ``seed``, ``sample_period``,
 ``max_steps``, ``success_threshold_px`` (how close the true features must end
 to ``s*``), ``stop_threshold_px`` (when the robot believes it is done; default
 the success threshold) and ``depth`` (where the estimator's
-depths come from while the landmark is seen; ``"oracle"``: the simulator's
-true depth, the paper's assumption), and the tables ``[robot]``,
+depths come from while the landmark is seen, hence at the start of a loss:
+``"oracle"``, the simulator's true depth, the paper's assumption;
+``"fixed"``, the user's guess ``depth_guess`` (m) for every point;
+``"ekf"``, the running estimate of a companion EKF that starts from
+``depth_guess`` and learns the depth from the features while the robot
+moves, see :mod:`experiments.depth`), ``depth_guess`` (m, > 0; required by
+``"fixed"`` and ``"ekf"``), and the tables ``[robot]``,
 ``[camera]``, ``[landmark]``, ``[start]``, ``[goal]``, ``[sonar]``,
 ``[encoders]``, ``[control]``, ``[calibration]`` (errors of the model the
 controller and estimator use: ``Dx``, ``Cx``, ``Cy``, ``f`` offsets),
+``measurement`` (``"geometric"``: exact projections with optional Gaussian
+noise; ``"image"``: rendered 640x480 frames through the image-processing
+pipeline of Fig. 5, :mod:`robot.image_pipeline`),
 ``[hand_occlusion]`` (``delay_steps``: the landmark is hidden from that many
 steps after the control starts switching back from the avoidance,
 ``mu_coll`` falling below 0.5, until the run ends, as in Fig. 6) and
@@ -44,7 +52,8 @@ from robot.vision import CameraSensor, ImageFailure
 from robot.world import CircularObstacle, Wall, World
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
-DEPTH_SOURCES = ("oracle",)
+MEASUREMENTS = ("geometric", "image")
+DEPTH_SOURCES = ("oracle", "fixed", "ekf")
 
 
 class ScenarioError(ValueError):
@@ -96,6 +105,8 @@ class Scenario:
     stop_threshold_px: float | None = None
     calibration: Calibration = field(default_factory=lambda: Calibration())
     hand_occlusion: HandOcclusion | None = None
+    measurement: str = "geometric"
+    depth_guess: float | None = None
     source: dict = field(default_factory=dict, compare=False)
 
     def model_geometry(self) -> tuple[RobotGeometry, float]:
@@ -186,7 +197,7 @@ def _vector(where: str, value, size: int) -> np.ndarray:
 
 
 _TOP = {"name": str, "seed": int, "sample_period": float, "max_steps": int, "success_threshold_px": float, "depth": str,
-        "sample_period_jitter": float, "stop_threshold_px": float}
+        "measurement": str, "sample_period_jitter": float, "stop_threshold_px": float, "depth_guess": float}
 _TABLES = ("robot", "camera", "landmark", "start", "goal", "sonar", "encoders", "control", "walls", "circles", "failures",
            "calibration", "hand_occlusion")
 
@@ -197,8 +208,8 @@ def from_dict(data: dict) -> Scenario:
         if key not in _TOP and key not in _TABLES:
             raise ScenarioError(f"unknown scenario field {key!r}; valid: {', '.join(list(_TOP) + list(_TABLES))}")
     top = {}
-    defaults = {"seed": 0, "success_threshold_px": 1.0, "depth": "oracle", "sample_period_jitter": 0.0,
-                "stop_threshold_px": None}
+    defaults = {"seed": 0, "success_threshold_px": 1.0, "depth": "oracle", "measurement": "geometric", "sample_period_jitter": 0.0,
+                "stop_threshold_px": None, "depth_guess": None}
     for key, kind in _TOP.items():
         if key not in data:
             if key in defaults:
@@ -217,8 +228,14 @@ def from_dict(data: dict) -> Scenario:
         raise ScenarioError(f"sample_period_jitter must be in [0, sample_period / 3), got {top['sample_period_jitter']!r}")
     if top["max_steps"] < 1:
         raise ScenarioError(f"max_steps must be >= 1, got {top['max_steps']!r}")
+    if top["measurement"] not in MEASUREMENTS:
+        raise ScenarioError(f"measurement must be one of {', '.join(MEASUREMENTS)}, got {top['measurement']!r}")
     if top["depth"] not in DEPTH_SOURCES:
         raise ScenarioError(f"depth must be one of {', '.join(DEPTH_SOURCES)}, got {top['depth']!r}")
+    if top["depth_guess"] is not None and not (math.isfinite(top["depth_guess"]) and top["depth_guess"] > 0):
+        raise ScenarioError(f"depth_guess must be a depth > 0 metres, got {top['depth_guess']!r}")
+    if top["depth"] in ("fixed", "ekf") and top["depth_guess"] is None:
+        raise ScenarioError(f"depth = {top['depth']!r} needs depth_guess (the guessed depth of the landmark, metres)")
 
     robot = dict(data.get("robot", {}))
     geometry = _build(RobotGeometry, "robot", {k: robot.pop(k) for k in ("Dx", "Cx", "Cy", "camera_height") if k in robot})
@@ -294,7 +311,7 @@ def from_dict(data: dict) -> Scenario:
         goal_pose=poses["goal"][0], goal_pan=poses["goal"][1], world=world, sonar=sonar, encoders=encoders,
         control=control, sample_period_jitter=top["sample_period_jitter"], stop_threshold_px=top["stop_threshold_px"],
         calibration=calibration,
-        hand_occlusion=hand, source=data,
+        hand_occlusion=hand, measurement=top["measurement"], depth_guess=top["depth_guess"], source=data,
     )
     check(scenario)
     return scenario
@@ -315,6 +332,11 @@ def check(scenario: Scenario) -> None:
         raise ScenarioError("robot.Dx (and with calibration.Dx) must be nonzero: J_r is singular (det J_r = Dx)")
     if not f_model > 0:
         raise ScenarioError(f"camera.f + calibration.f must be > 0, got {f_model!r}")
+
+
+def with_fields(scenario: Scenario, **fields) -> Scenario:
+    """The same scenario with top-level fields changed (e.g. ``measurement="image"``), checked again."""
+    return from_dict({**scenario.source, **fields})
 
 
 def to_config(scenario: Scenario) -> dict:

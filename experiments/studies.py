@@ -8,6 +8,9 @@
 - ``sources``: the loss-window error caused by each error source alone
   (feature noise, velocity noise, delay, drift, period jitter, calibration
   errors in ``D_x``, ``C_x``, ``C_y``, ``f``).
+- ``depth``: exp-like with each depth option (``oracle``, ``fixed``, ``ekf``)
+  for every estimator, the EKF's 3-sigma band, its depth convergence from a
+  50 % wrong guess and its NEES/NIS (:mod:`experiments.depth`).
 
 Each writes ``<name>.json`` and ``<name>.csv`` (the plotted data) and a
 figure (PNG and PDF) into ``--out``.
@@ -30,7 +33,7 @@ from experiments.plotting import pyplot as _pyplot, save_figure
 from experiments.scenario import Calibration
 from robot.encoders import EncoderModel
 
-STUDIES = ("ts", "duration", "sources")
+STUDIES = ("ts", "duration", "sources", "depth")
 
 
 def _names(names):
@@ -38,10 +41,19 @@ def _names(names):
     return names or _estimators.names()
 
 
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return None
+
+
 def _write(out: Path, stem: str, data: dict, rows: list[dict], fig) -> list[Path]:
+    """``stem.json`` (everything), ``stem.csv`` (the rows) and the figure as PNG and PDF."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{stem}.json", out / f"{stem}.csv"]
-    paths[0].write_text(json.dumps(data, indent=2, default=lambda o: None))
+    paths[0].write_text(json.dumps(data, indent=2, default=_json_default))
     with open(paths[1], "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -184,9 +196,14 @@ def sources_study(out: Path, names=None, quick: bool = False, progress: bool = T
 
 
 def main(args) -> int:
-    run = {"ts": ts_study, "duration": duration_study, "sources": sources_study}[args.study]
     out = Path(args.out or f"results/study-{args.study}")
-    data = run(out, names=args.estimators, quick=args.quick, progress=not args.no_progress)
+    if args.study == "depth":
+        from experiments.depth import depth_study
+
+        data = depth_study(out, quick=args.quick)
+    else:
+        run = {"ts": ts_study, "duration": duration_study, "sources": sources_study}[args.study]
+        data = run(out, names=args.estimators, quick=args.quick, progress=not args.no_progress)
     rows = data["rows"]
     keys = list(rows[0])
     print("  ".join(f"{k:>16}" for k in keys))

@@ -67,8 +67,12 @@ def test_predict_equals_propagate(est, rng):
     s, z = _measure(psi)
     state = est.reset(Measurement(s, z=z))
     new = est.predict(state, qdot, theta, dt)
-    np.testing.assert_array_equal(new.psi, est.propagate(psi, qdot, theta, dt))
     np.testing.assert_array_equal(state.psi, psi)  # the old state is untouched
+    if type(est).provides_covariance:
+        # a filter propagates its covariance too (and may keep memory); its mean is checked in test_ekf.py
+        assert new.cov is not None and new.cov.shape == (psi.size, psi.size) and state.cov is not new.cov
+        return
+    np.testing.assert_array_equal(new.psi, est.propagate(psi, qdot, theta, dt))
     assert new.cov is state.cov and dict(new.memory) == dict(state.memory)
 
 
@@ -121,6 +125,8 @@ def test_state_and_measurement_are_frozen():
 
 def test_a_loss_of_image_sequence(est, rng):
     """Measure, lose the image for 5 periods (predict), see part of it again (update)."""
+    if type(est).provides_covariance:
+        pytest.skip("filters blend the measurement with the prediction (tested in test_ekf.py)")
     psi, qdot, theta, dt = random_case(rng, 3)
     state = est.reset(_full_measurement(psi))
     truth = psi

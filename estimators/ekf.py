@@ -1,0 +1,432 @@
+r"""Kalman filters on the exact flow: ``ekf`` (filterpy's ExtendedKalmanFilter) and ``ukf`` (its UKF).
+
+The state is the paper's ``psi = [X1, Y1, ..., Xn, Yn, z1, ..., zn]``
+(features in units of ``f``, depths in metres) with its covariance ``P``,
+carried in :class:`~estimators.base.EstimatorState` (``psi``, ``cov``).
+Nothing is kept between calls: each ``predict``/``update`` builds a filterpy
+filter from ``(psi, cov)``, runs the library's own ``predict``/``update`` and
+returns a new state. ``propagate`` is the exact closed form of
+:mod:`estimators.exact` (the filter's predicted mean), so the shared contract
+holds unchanged and, noise-free, the prediction during a loss *is* the exact flow.
+
+Model
+-----
+Prediction over one period, with ``qdot`` held and ``theta_k`` known (eq. (5))::
+
+    psi_{k+1} = Phi(psi_k, qdot_k, theta_k, T)          (the exact flow, eq. (6) corrected)
+    P_{k+1}   = F P_k F' + Q                             (filterpy: predict)
+
+``F = d Phi / d psi`` is analytic: per point, with ``(ca, sa, bz, by)`` of
+:func:`estimators.exact.flow_coefficients`,
+
+    z1 = z (ca + sa Y / f) + bz,   f y1 = z (ca Y - sa f) + f by,   Y1 = f y1 / z1,   X1 = X z / z1
+
+is a 3x3 block in ``(X, Y, z)`` (:meth:`EKFEstimator.state_jacobian`).
+
+Process noise: the robot knows ``qdot`` through its encoders and the period
+only nominally, so
+
+    Q = G (Sigma_q + Sigma_m) G' + sigma_T^2 g_T g_T'
+
+with ``G = d Phi / d qdot`` and ``g_T = d Phi / d T`` by central differences
+of the exact flow (steps ``1e-6`` rad/s or m/s and ``1e-7`` s; truncation
+``O(h^2)``, round-off ``~1e-10`` relative: far below the noise they scale),
+``Sigma_q = diag(velocity_noise_std^2)`` the encoders' white noise, and the
+*model-error terms*: ``sigma_T = period_jitter_std`` (the actual period
+jitters around the nominal one); ``Sigma_d = diag((a (qdot_k - qdot_{k-1}))^2)``
+for encoders that report ``(1 - a) q_k + a q_{k-1}`` (``a = delay_fraction``;
+the error ``a (q_{k-1} - q_k)`` is estimated from the last two measured
+velocities, kept in ``EstimatorState.memory["qdot_prev"]``); and
+``Sigma_m = diag(model_velocity_std^2)``, white velocity noise standing for
+what is not modelled otherwise (a velocity bias ``drift``; 0 by default).
+Defaults are exp-like's sensors (``experiments/scenarios/exp-like.toml``).
+
+Measurement: the visible points' features, ``H`` the selection of their
+``(X, Y)`` rows (linear), ``R = (feature_noise_px / pixels_per_unit)^2 I``
+(units of ``f``; ``Measurement.R`` overrides it); when ``Measurement.z``
+gives depths (``depth = "oracle"``/``"fixed"``/``"ekf"`` in a scenario) the
+visible points' depths are measured too, with ``depth_std``. A partly
+occluded landmark updates only its visible points; with nothing visible
+(total loss) there is no update, only prediction.
+
+Start (:meth:`EKFEstimator.reset`): the measured features with the feature
+variance; depths given: them with ``depth_std``; none given (the camera does
+not measure depth): ``depth_guess`` metres with ``depth_guess_std``
+(default half the guess), from which the filter learns the depth while the
+robot moves with the landmark in view.
+
+After an update a depth is kept at or above ``min_depth`` (a wrong guess and
+a large gain could otherwise put a point behind the camera). ``update``
+leaves the normalized innovation squared in ``memory["nis"]`` (with its
+degrees of freedom ``memory["nis_dof"]``) for consistency checks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from estimators.base import EstimatorState, Measurement, check_inputs, _scalar
+from estimators.exact import ExactEstimator, exact_flow, flow_coefficients, _sinc_scalar
+
+#: exp-like's encoder noise (v m/s, omega rad/s, varpi rad/s), its period jitter (s) and 1 px of feature noise.
+DEFAULT_VELOCITY_NOISE_STD = (0.002, 0.003, 0.003)
+DEFAULT_PERIOD_JITTER_STD = 0.003
+DEFAULT_FEATURE_NOISE_PX = 1.0
+#: exp-like's encoders report (1 - a) q_k + a q_{k-1}: a fractional delay of a = 0.4 period.
+DEFAULT_DELAY_FRACTION = 0.4
+#: Central-difference steps for G (velocity units) and g_T (seconds).
+_H_QDOT = 1e-6
+_H_DT = 1e-7
+
+
+def _triple(name: str, value) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.isfinite(arr).all() or (arr < 0).any():
+        raise ValueError(f"{name} must be 3 finite values >= 0 (v, omega, varpi), got {name} = {value!r}")
+    return arr
+
+
+def _positive(name: str, value, allow_zero: bool = False) -> float:
+    out = _scalar(name, value)
+    if not (out >= 0 if allow_zero else out > 0):
+        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {name} = {value!r}")
+    return out
+
+
+class _ExactFlowEKF(ExtendedKalmanFilter):
+    """filterpy's EKF whose mean prediction is the exact flow (``u = (qdot, theta, dt)``)."""
+
+    def __init__(self, dim_x: int, dim_z: int, flow):
+        super().__init__(dim_x, dim_z)
+        self._flow = flow
+
+    def predict_x(self, u=0):
+        qdot, theta, dt = u
+        self.x = self._flow(self.x[:, 0], qdot, theta, dt).reshape(-1, 1)
+
+
+class _ExactFlowUKF(UnscentedKalmanFilter):
+    """filterpy's UKF with its sigma points sent through the exact flow in one batched call."""
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = self.fx(sigmas, dt, **fx_args)
+
+
+class EKFEstimator(ExactEstimator):
+    """Extended Kalman filter on the exact flow (filterpy's ``ExtendedKalmanFilter``).
+
+    Options (all keyword; see the module docstring for the model):
+    velocity_noise_std: encoder noise (v, omega, varpi), m/s and rad/s.
+    model_velocity_std: the model-error term, extra white velocity noise (same units).
+    period_jitter_std: standard deviation of the actual period around the nominal one, s.
+    feature_noise_px, pixels_per_unit: feature noise in pixels and the conversion to units of ``f``
+        (default ``robot.camera.PinholeCamera(f=f).pixels_per_unit``).
+    depth_std: standard deviation of given depths (reset and updates), m.
+    depth_guess, depth_guess_std: starting depth (m) when none is given (default ``None``: reset then needs
+        depths, like every estimator), and its standard deviation (default half the guess).
+    depth_guess_correlation: correlation of the points' depth errors under the guess (one guess for
+        the whole landmark: its error is common to the points; 0.9 by default).
+    delay_fraction: the encoders' fractional delay ``a`` (model-error term, module docstring).
+    min_depth: floor on a depth after an update, m.
+    """
+
+    name = "ekf"
+    order = None
+    exact = True  # the predicted mean is the closed form
+    batched = True
+    differentiable = False
+    provides_covariance = True
+    #: Given no depths (``depth = "ekf"`` in a scenario) it learns them from the features, from ``depth_guess``.
+    learns_depth = True
+
+    def __init__(self, geometry=None, *, Dx=None, Cx=None, Cy=None, f: float = 1.0,
+                 velocity_noise_std=DEFAULT_VELOCITY_NOISE_STD, model_velocity_std=(0.0, 0.0, 0.0),
+                 period_jitter_std: float = DEFAULT_PERIOD_JITTER_STD, feature_noise_px: float = DEFAULT_FEATURE_NOISE_PX,
+                 delay_fraction: float = DEFAULT_DELAY_FRACTION,
+                 pixels_per_unit: float | None = None, depth_std: float = 1e-5, depth_guess: float | None = None,
+                 depth_guess_std: float | None = None, depth_guess_correlation: float = 0.9, min_depth: float = 1e-2):
+        super().__init__(geometry, Dx=Dx, Cx=Cx, Cy=Cy, f=f)
+        self.velocity_noise_std = _triple("velocity_noise_std", velocity_noise_std)
+        self.model_velocity_std = _triple("model_velocity_std", model_velocity_std)
+        self.period_jitter_std = _positive("period_jitter_std", period_jitter_std, allow_zero=True)
+        self.delay_fraction = _positive("delay_fraction", delay_fraction, allow_zero=True)
+        if not self.delay_fraction < 1.0:
+            raise ValueError(f"delay_fraction must be in [0, 1), got delay_fraction = {delay_fraction!r}")
+        self.feature_noise_px = _positive("feature_noise_px", feature_noise_px)
+        if pixels_per_unit is None:
+            from robot.camera import PinholeCamera
+
+            pixels_per_unit = PinholeCamera(f=self.f).pixels_per_unit
+        self.pixels_per_unit = _positive("pixels_per_unit", pixels_per_unit)
+        self.depth_std = _positive("depth_std", depth_std)
+        self.depth_guess = None if depth_guess is None else _positive("depth_guess", depth_guess)
+        if depth_guess_std is not None:
+            self.depth_guess_std = _positive("depth_guess_std", depth_guess_std)
+        else:
+            self.depth_guess_std = None if self.depth_guess is None else 0.5 * self.depth_guess
+        self.min_depth = _positive("min_depth", min_depth)
+        self.depth_guess_correlation = _scalar("depth_guess_correlation", depth_guess_correlation)
+        if not 0.0 <= self.depth_guess_correlation < 1.0:
+            raise ValueError(f"depth_guess_correlation must be in [0, 1), got depth_guess_correlation = {depth_guess_correlation!r}")
+
+    def __repr__(self) -> str:
+        g = self.geometry
+        return (f"{type(self).__name__}(Dx={g.Dx}, Cx={g.Cx}, Cy={g.Cy}, f={self.f}, "
+                f"velocity_noise_std={self.velocity_noise_std.tolist()}, model_velocity_std={self.model_velocity_std.tolist()}, "
+                f"period_jitter_std={self.period_jitter_std}, feature_noise_px={self.feature_noise_px}, "
+                f"depth_std={self.depth_std}, depth_guess={self.depth_guess}, depth_guess_std={self.depth_guess_std})")
+
+    # -- model -------------------------------------------------------------------------
+    @property
+    def feature_std(self) -> float:
+        """Feature noise in units of ``f``."""
+        return self.feature_noise_px / self.pixels_per_unit
+
+    def state_jacobian(self, psi, qdot, theta, dt) -> np.ndarray:
+        """``F = d Phi / d psi`` ``(3n, 3n)`` of the exact flow, analytic (module docstring)."""
+        psi2, qdot2, theta2, dt2, single = check_inputs(psi, qdot, theta, dt)
+        if not single:
+            raise ValueError(f"psi must have shape (3n,) for a Jacobian, got shape {np.shape(psi)}")
+        p, g, f = psi2[0], self.geometry, self.f
+        v, w, pan = (float(x) for x in qdot2[0])
+        ca, sa, bz, by, _, _ = flow_coefficients(v, w, pan, float(theta2[0]), float(dt2[0]), g.Dx, g.Cx, g.Cy,
+                                                 math.sin, math.cos, _sinc_scalar)
+        n = p.size // 3
+        X, Y, z = p[0 : 2 * n : 2], p[1 : 2 * n : 2], p[2 * n :]
+        z1 = z * (ca + sa * Y / f) + bz
+        N = z * (ca * Y - sa * f) + f * by  # f y1
+        dz1_dY, dz1_dz = z * sa / f, ca + sa * Y / f
+        dN_dY, dN_dz = z * ca, ca * Y - sa * f
+        F = np.zeros((3 * n, 3 * n))
+        i = np.arange(n)
+        ix, iy, iz = 2 * i, 2 * i + 1, 2 * n + i
+        F[ix, ix] = z / z1
+        F[ix, iy] = -X * z * dz1_dY / z1**2
+        F[ix, iz] = X / z1 - X * z * dz1_dz / z1**2
+        F[iy, iy] = (dN_dY * z1 - N * dz1_dY) / z1**2
+        F[iy, iz] = (dN_dz * z1 - N * dz1_dz) / z1**2
+        F[iz, iy] = dz1_dY
+        F[iz, iz] = dz1_dz
+        return F
+
+    def input_jacobians(self, psi, qdot, theta, dt) -> tuple[np.ndarray, np.ndarray]:
+        """``G = d Phi / d qdot`` ``(3n, 3)`` and ``g_T = d Phi / d T`` ``(3n,)``, central differences."""
+        psi2, qdot2, theta2, dt2, single = check_inputs(psi, qdot, theta, dt)
+        if not single:
+            raise ValueError(f"psi must have shape (3n,) for a Jacobian, got shape {np.shape(psi)}")
+        q0, T = qdot2[0], float(dt2[0])
+        hT = min(_H_DT, 0.5 * T)
+        steps = np.zeros((8, 3))
+        steps[[0, 2, 4], [0, 1, 2]] = _H_QDOT
+        steps[[1, 3, 5], [0, 1, 2]] = -_H_QDOT
+        qs = q0 + steps
+        dts = np.full(8, T)
+        dts[6], dts[7] = T + hT, T - hT
+        g = self.geometry
+        out = exact_flow(np.repeat(psi2, 8, axis=0), qs, np.broadcast_to(theta2, (8,)), dts, g.Dx, g.Cx, g.Cy, self.f,
+                         check_depth=False)
+        G = ((out[0:6:2] - out[1:6:2]) / (2 * _H_QDOT)).T
+        gT = (out[6] - out[7]) / (2 * hT)
+        return G, gT
+
+    def process_noise(self, psi, qdot, theta, dt, qdot_prev=None) -> np.ndarray:
+        """``Q = G (Sigma_q + Sigma_m + Sigma_d) G' + sigma_T^2 g_T g_T'`` (module docstring).
+
+        ``Sigma_d = diag((delay_fraction (qdot - qdot_prev))^2)``: the error of a fractional
+        delay, from the last two measured velocities (none before the first period).
+        """
+        G, gT = self.input_jacobians(psi, qdot, theta, dt)
+        var = self.velocity_noise_std**2 + self.model_velocity_std**2
+        if qdot_prev is not None:
+            var = var + (self.delay_fraction * (np.asarray(qdot, dtype=float) - np.asarray(qdot_prev, dtype=float)))**2
+        return (G * var) @ G.T + self.period_jitter_std**2 * np.outer(gT, gT)
+
+    def measurement_noise(self, m: int) -> np.ndarray:
+        return np.eye(m) * self.feature_std**2
+
+    # -- the stateful layer ------------------------------------------------------------
+    def reset(self, measurement: Measurement, z=None) -> EstimatorState:
+        """Measured features; depths ``z`` (or ``measurement.z``) if given, else ``depth_guess`` with a large variance.
+
+        Given depths get ``depth_std``; the guess ``depth_guess_std`` with correlation ``depth_guess_correlation``.
+        """
+        s = np.asarray(measurement.s, dtype=float)
+        n = s.size // 2
+        if not measurement.visible_mask().all():
+            raise ValueError("every landmark point must be visible to reset a filter (its features start the state)")
+        z = measurement.z if z is None else z
+        if z is None and self.depth_guess is None:
+            raise ValueError("z is required to reset without a depth_guess: the camera does not measure depth "
+                             f"(create the {self.name} estimator with depth_guess=... metres to learn it)")
+        if z is None:
+            # One guess for the whole landmark: its error is shared by the points (correlation rho).
+            rho = self.depth_guess_correlation
+            depths = np.full(n, self.depth_guess)
+            depth_cov = self.depth_guess_std**2 * (rho * np.ones((n, n)) + (1.0 - rho) * np.eye(n))
+        else:
+            depths, depth_cov = np.asarray(z, dtype=float), self.depth_std**2 * np.eye(n)
+        psi = np.concatenate([s, depths])
+        check_inputs(psi, np.zeros(3), 0.0, 1.0)
+        if measurement.R is not None:
+            R = np.asarray(measurement.R, dtype=float)
+            if R.shape != (2 * n, 2 * n):
+                raise ValueError(f"R must have shape ({2 * n}, {2 * n}), got shape {R.shape}")
+        else:
+            R = self.measurement_noise(2 * n)
+        cov = np.zeros((3 * n, 3 * n))
+        cov[: 2 * n, : 2 * n] = R
+        cov[2 * n :, 2 * n :] = depth_cov
+        return EstimatorState(psi=psi, cov=cov)
+
+    def _checked_cov(self, state: EstimatorState) -> np.ndarray:
+        psi = np.asarray(state.psi, dtype=float)
+        if state.cov is None:
+            raise ValueError(f"{self.name} needs a state with a covariance: start it with reset()")
+        cov = np.asarray(state.cov, dtype=float)
+        if cov.shape != (psi.size, psi.size) or not np.isfinite(cov).all():
+            raise ValueError(f"cov must be a finite ({psi.size}, {psi.size}) matrix, got shape {cov.shape}")
+        return cov
+
+    def predict(self, state: EstimatorState, qdot, theta, dt) -> EstimatorState:
+        """Filterpy's predict: mean by the exact flow, ``P = F P F' + Q``."""
+        psi = np.asarray(state.psi, dtype=float)
+        cov = self._checked_cov(state)
+        kf = _ExactFlowEKF(psi.size, 1, self.propagate)
+        kf.x = psi.reshape(-1, 1).copy()
+        kf.P = cov.copy()
+        kf.F = self.state_jacobian(psi, qdot, theta, dt)  # filterpy uses F as set before predict()
+        kf.Q = self.process_noise(psi, qdot, theta, dt, state.memory.get("qdot_prev"))
+        kf.predict(u=(qdot, theta, dt))
+        return state.replace(psi=kf.x[:, 0].copy(), cov=_symmetric(kf.P), memory=_remember(state, qdot))
+
+    def _measurement(self, state: EstimatorState, measurement: Measurement):
+        """Indices of ``psi`` measured, the measured values and their noise covariance (``None`` if nothing is seen)."""
+        psi = np.asarray(state.psi, dtype=float)
+        n = psi.size // 3
+        s = np.asarray(measurement.s, dtype=float)
+        if s.shape != (2 * n,):
+            raise ValueError(f"s must have shape ({2 * n},), got shape {s.shape}")
+        mask = measurement.visible_mask()
+        if not mask.any():
+            return None
+        feat = np.flatnonzero(np.repeat(mask, 2))
+        if not np.isfinite(s[feat]).all():
+            raise ValueError("s must be finite for the visible points")
+        if measurement.R is not None:
+            R_full = np.asarray(measurement.R, dtype=float)
+            if R_full.shape != (2 * n, 2 * n):
+                raise ValueError(f"R must have shape ({2 * n}, {2 * n}), got shape {R_full.shape}")
+            R_feat = R_full[np.ix_(feat, feat)]
+        else:
+            R_feat = self.measurement_noise(feat.size)
+        idx, values, blocks = [feat], [s[feat]], [R_feat]
+        if measurement.z is not None:
+            zm = np.asarray(measurement.z, dtype=float)
+            if zm.shape != (n,):
+                raise ValueError(f"z must have shape ({n},), got shape {zm.shape}")
+            seen = np.flatnonzero(mask)
+            if not (np.isfinite(zm[seen]).all() and (zm[seen] > 0).all()):
+                raise ValueError("depth z must be finite and > 0 for the visible points")
+            idx.append(2 * n + seen)
+            values.append(zm[seen])
+            blocks.append(np.eye(seen.size) * self.depth_std**2)
+        idx = np.concatenate(idx)
+        R = np.zeros((idx.size, idx.size))
+        o = 0
+        for b in blocks:
+            R[o : o + b.shape[0], o : o + b.shape[0]] = b
+            o += b.shape[0]
+        return idx, np.concatenate(values), R
+
+    def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
+        """Filterpy's update with the visible points' features (and depths, if given); none visible: unchanged."""
+        cov = self._checked_cov(state)
+        meas = self._measurement(state, measurement)
+        if meas is None:
+            return state
+        idx, values, R = meas
+        psi = np.asarray(state.psi, dtype=float)
+        H = np.zeros((idx.size, psi.size))
+        H[np.arange(idx.size), idx] = 1.0
+        kf = ExtendedKalmanFilter(psi.size, idx.size)
+        kf.x = psi.reshape(-1, 1).copy()
+        kf.P = cov.copy()
+        # z as a column: a 1-D z against a column Hx broadcasts silently in filterpy.
+        kf.update(values.reshape(-1, 1), HJacobian=lambda x: H, Hx=lambda x: H @ x, R=R)
+        nis = float(kf.y[:, 0] @ kf.SI @ kf.y[:, 0])
+        return self._finish(state, kf.x[:, 0], kf.P, nis, idx.size)
+
+    def _finish(self, state, x, P, nis, dof) -> EstimatorState:
+        x = np.array(x, dtype=float)
+        n = x.size // 3
+        x[2 * n :] = np.maximum(x[2 * n :], self.min_depth)
+        memory = dict(state.memory)
+        memory.update(nis=nis, nis_dof=int(dof))
+        return state.replace(psi=x, cov=_symmetric(P), memory=memory)
+
+
+class UKFEstimator(EKFEstimator):
+    """Unscented Kalman filter on the exact flow (filterpy's ``UnscentedKalmanFilter``, Merwe sigma points).
+
+    The same model, options and interface as :class:`EKFEstimator`; the prior
+    comes from the sigma points sent through the exact flow (``Q`` still the
+    linearized ``G Sigma G'`` of the velocity noise). ``alpha``, ``beta``,
+    ``kappa``: the sigma points' spread (``alpha`` small keeps them in front
+    of the camera under a large depth variance).
+    """
+
+    name = "ukf"
+
+    def __init__(self, geometry=None, *, alpha: float = 0.1, beta: float = 2.0, kappa: float = 0.0, **options):
+        super().__init__(geometry, **options)
+        self.alpha = _positive("alpha", alpha)
+        self.beta = _positive("beta", beta, allow_zero=True)
+        self.kappa = _scalar("kappa", kappa)
+
+    def _ukf(self, dim_x: int, dim_z: int, hx=None) -> _ExactFlowUKF:
+        points = MerweScaledSigmaPoints(dim_x, alpha=self.alpha, beta=self.beta, kappa=self.kappa)
+        return _ExactFlowUKF(dim_x, dim_z, 1.0, hx, self._batched_flow, points)
+
+    def _batched_flow(self, sigmas, dt, qdot=None, theta=None):
+        return self.propagate(sigmas, qdot, theta, dt)
+
+    def predict(self, state: EstimatorState, qdot, theta, dt) -> EstimatorState:
+        """Filterpy's UKF predict: sigma points through the exact flow, plus ``Q``."""
+        psi = np.asarray(state.psi, dtype=float)
+        cov = self._checked_cov(state)
+        check_inputs(psi, qdot, theta, dt)
+        ukf = self._ukf(psi.size, 1)
+        ukf.x, ukf.P = psi.copy(), cov.copy()
+        ukf.Q = self.process_noise(psi, qdot, theta, dt, state.memory.get("qdot_prev"))
+        ukf.predict(dt=float(dt), qdot=np.asarray(qdot, dtype=float), theta=float(theta))
+        return state.replace(psi=ukf.x.copy(), cov=_symmetric(ukf.P), memory=_remember(state, qdot))
+
+    def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
+        """Filterpy's UKF update with the visible points (linear ``h``: the selection of their entries)."""
+        cov = self._checked_cov(state)
+        meas = self._measurement(state, measurement)
+        if meas is None:
+            return state
+        idx, values, R = meas
+        psi = np.asarray(state.psi, dtype=float)
+        ukf = self._ukf(psi.size, idx.size, hx=lambda x: x[idx])
+        ukf.x, ukf.P = psi.copy(), cov.copy()
+        ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)  # what predict() leaves for update()
+        ukf.update(values, R=R)
+        nis = float(ukf.y @ ukf.SI @ ukf.y)
+        return self._finish(state, ukf.x, ukf.P, nis, idx.size)
+
+
+def _remember(state: EstimatorState, qdot) -> dict:
+    memory = dict(state.memory)
+    memory["qdot_prev"] = np.array(qdot, dtype=float)
+    return memory
+
+
+def _symmetric(P) -> np.ndarray:
+    P = np.asarray(P, dtype=float)
+    return 0.5 * (P + P.T)

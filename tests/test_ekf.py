@@ -1,0 +1,185 @@
+"""The ``ekf`` and ``ukf`` estimators (filterpy on the exact flow) and the scenario's ``depth`` option.
+
+Seeded; the closed-loop checks run reduced exp-like variants (see ``experiments/depth.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import estimators
+from estimators import Measurement
+from experiments import closed_loop, depth as depth_study
+from experiments import scenario as scenarios
+from experiments.scenario import ScenarioError
+
+from conftest import GEOMETRIES, make_estimator, random_case, rel_err
+
+FILTERS = ("ekf", "ukf")
+
+
+@pytest.mark.parametrize("name", FILTERS)
+def test_registered_with_covariance(name):
+    est = estimators.create(name)
+    props = type(est).properties()
+    assert props["name"] == name and props["provides_covariance"] and props["exact"]
+
+
+@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("geometry_name", sorted(GEOMETRIES))
+def test_prediction_is_the_exact_flow(name, geometry_name, rng):
+    """propagate is the exact flow; noise-free with oracle depth, the filter's prediction over a loss too (1e-9)."""
+    geometry, f = GEOMETRIES[geometry_name]
+    est, exact = make_estimator(name, geometry, f), make_estimator("exact", geometry, f)
+    for k in range(10):
+        psi, qdot, theta, dt = random_case(rng, (1, 4, 9)[k % 3])
+        assert rel_err(est.propagate(psi, qdot, theta, dt), exact.propagate(psi, qdot, theta, dt)) <= 1e-12
+    psi, _, theta, _ = random_case(rng, 4)
+    n = 4
+    state = est.reset(Measurement(s=psi[: 2 * n], z=psi[2 * n :]))
+    want = psi
+    for k in range(40):  # 2 s of loss at 50 ms, moving and turning
+        qdot = np.array([0.2, 0.3 * np.sin(0.2 * k), -0.2])
+        state = est.predict(state, qdot, theta, 0.05)
+        want = exact.propagate(want, qdot, theta, 0.05)
+        theta += -0.2 * 0.05
+    # the EKF's mean is the exact flow; the UKF's is the sigma points' weighted mean, which differs
+    # by the flow's curvature times the prior covariance (observed 6e-6 here)
+    assert rel_err(state.psi, want) <= (1e-9 if name == "ekf" else 1e-4)
+    assert state.cov.shape == (3 * n, 3 * n)
+    np.testing.assert_array_equal(state.cov, state.cov.T)
+    assert np.linalg.eigvalsh(state.cov).min() > 0
+
+
+def test_state_jacobian_against_finite_differences(rng):
+    """Analytic F against central differences of the exact flow (h = 1e-6: agreement ~1e-9, asserted 1e-6)."""
+    for geometry_name in sorted(GEOMETRIES):
+        geometry, f = GEOMETRIES[geometry_name]
+        est = make_estimator("ekf", geometry, f)
+        for k in range(6):
+            psi, qdot, theta, dt = random_case(rng, (1, 4, 9)[k % 3])
+            F = est.state_jacobian(psi, qdot, theta, dt)
+            h = 1e-6
+            fd = np.column_stack([(est.propagate(psi + h * e, qdot, theta, dt) - est.propagate(psi - h * e, qdot, theta, dt)) / (2 * h)
+                                  for e in np.eye(psi.size)])
+            assert np.max(np.abs(F - fd)) <= 1e-6 * max(1.0, np.max(np.abs(F)))
+
+
+def test_input_jacobians_against_finite_differences(rng):
+    """G = dPhi/dqdot and g_T = dPhi/dT (central differences at 1e-6 / 1e-7) against a step of 1e-4 (Richardson)."""
+    est = make_estimator("ekf")
+    for k in range(6):
+        psi, qdot, theta, dt = random_case(rng, (1, 4)[k % 2])
+        G, gT = est.input_jacobians(psi, qdot, theta, dt)
+
+        def d(fun, h):  # fourth-order central difference
+            return (8 * (fun(h) - fun(-h)) - (fun(2 * h) - fun(-2 * h))) / (12 * h)
+
+        for j in range(3):
+            e = np.eye(3)[j]
+            ref = d(lambda h: est.propagate(psi, qdot + h * e, theta, dt), 1e-4)
+            assert np.max(np.abs(G[:, j] - ref)) <= 1e-6 * max(1.0, np.max(np.abs(ref)))
+        ref = d(lambda h: est.propagate(psi, qdot, theta, dt + h), 1e-5)
+        assert np.max(np.abs(gT - ref)) <= 1e-6 * max(1.0, np.max(np.abs(ref)))
+        Q = est.process_noise(psi, qdot, theta, dt)
+        want = G @ np.diag(est.velocity_noise_std**2) @ G.T + est.period_jitter_std**2 * np.outer(gT, gT)
+        np.testing.assert_allclose(Q, want, rtol=1e-12, atol=1e-20)
+
+
+def test_measurement_noise_is_one_pixel_in_image_units():
+    est = estimators.create("ekf")
+    assert est.pixels_per_unit == pytest.approx(554.256, abs=1e-3)
+    np.testing.assert_allclose(est.measurement_noise(3), np.eye(3) * (1.0 / 554.2562584220407) ** 2, rtol=1e-12)
+    assert estimators.create("ekf", f=2.0).feature_std == pytest.approx(2.0 / 554.2562584220407)
+
+
+@pytest.mark.parametrize("name", FILTERS)
+def test_reset_with_and_without_depth(name):
+    est = estimators.create(name, depth_guess=3.0, depth_guess_std=1.0, depth_std=0.01, depth_guess_correlation=0.0)
+    s, z = np.array([0.1, -0.1, 0.05, 0.02]), np.array([2.0, 2.5])
+    given = est.reset(Measurement(s=s, z=z))
+    np.testing.assert_array_equal(given.psi, np.concatenate([s, z]))
+    np.testing.assert_allclose(np.diag(given.cov)[4:], 1e-4)
+    guessed = est.reset(Measurement(s=s))
+    np.testing.assert_array_equal(guessed.psi[4:], [3.0, 3.0])
+    np.testing.assert_allclose(np.diag(guessed.cov)[4:], 1.0)
+    with pytest.raises(ValueError, match="visible"):
+        est.reset(Measurement(s=s, visible=np.array([True, False])))
+    with pytest.raises(ValueError, match="depth_guess"):
+        estimators.create(name, depth_guess=-1.0)
+    with pytest.raises(ValueError, match=r"\bz\b.*depth_guess"):  # no guess configured: like every estimator
+        estimators.create(name).reset(Measurement(s=s))
+
+
+@pytest.mark.parametrize("name", FILTERS)
+def test_update_uses_only_the_visible_points(name, rng):
+    est = estimators.create(name)
+    n = 3
+    psi = np.array([0.1, 0.0, -0.1, 0.05, 0.0, -0.05, 2.0, 2.2, 2.4])
+    state = est.predict(est.reset(Measurement(s=psi[:6], z=psi[6:])), np.array([0.2, 0.1, -0.1]), 0.1, 0.05)
+    s = state.psi[:6] + 3.0 / est.pixels_per_unit  # 3 px off everywhere
+    visible = np.array([True, False, True])
+    garbage = s.copy()
+    garbage[2:4] = [np.nan, 1e6]  # the hidden point's entries are never read
+    a = est.update(state, Measurement(s=s, visible=visible))
+    b = est.update(state, Measurement(s=garbage, visible=visible))
+    np.testing.assert_array_equal(a.psi, b.psi)
+    assert a.memory["nis_dof"] == 4
+    feat = np.repeat(visible, 2)
+    # the visible points move towards the measurement and become more certain
+    assert np.all(np.abs(a.psi[:6][feat] - s[feat]) < np.abs(state.psi[:6][feat] - s[feat]))
+    assert np.all(np.diag(a.cov)[:6][feat] < np.diag(state.cov)[:6][feat])
+    # nothing visible (total loss): no update at all
+    none = est.update(state, Measurement(s=s, visible=np.zeros(n, dtype=bool)))
+    assert none is state
+    # EKF and UKF agree on a linear measurement (to the UKF's sigma-point spread of the prior)
+    other = estimators.create("ukf" if name == "ekf" else "ekf").update(state, Measurement(s=s, visible=visible))
+    assert rel_err(other.psi, a.psi) < 1e-9
+
+
+def test_scenario_depth_option_is_validated():
+    data = depth_study.exp_like_source(depth="guess")
+    with pytest.raises(ScenarioError, match="depth"):
+        scenarios.from_dict(data)
+    with pytest.raises(ScenarioError, match="depth_guess"):
+        scenarios.from_dict(depth_study.exp_like_source(depth="fixed"))
+    with pytest.raises(ScenarioError, match="depth_guess"):
+        scenarios.from_dict(depth_study.exp_like_source(depth="ekf", depth_guess=-2.0))
+    sc = scenarios.from_dict(depth_study.exp_like_source(depth="fixed", depth_guess=3.0))
+    assert sc.depth == "fixed" and sc.depth_guess == 3.0
+
+
+def test_consistency_reduced_open_loop():
+    """NEES over a 3 s loss and NIS while seen, 10 seeded runs of exp-like's sensors on a known drive.
+
+    Conditions: feature noise 1 px, encoder noise and period jitter (modelled in Q), no encoder delay or
+    drift. Depth learnt (no depth given, 50 % wrong start): the innovations are consistent, NIS inside
+    the two-sided 95 % chi-square interval (observed 8.03 in [7.80, 8.20] here, 8.02 with seed 0); the
+    NEES is heavy-tailed over seeds (observed 11.3 here, inside [9.16, 15.2]; 27.4 with seed 0: a run
+    whose learnt depth is over-confident), so only bounded. Oracle depth: the filter is conservative
+    (observed NEES 7.5 and NIS 9.9 for 12 dof): both below their intervals, never above.
+    """
+    learnt = depth_study.open_loop_consistency(runs=10, visible_steps=150, loss_steps=60, depth="ekf", seed=3)
+    lo, hi = learnt["nis_interval"]
+    assert learnt["nis_dof"] == 8.0
+    assert lo < learnt["nis_mean"] < hi, (learnt["nis_mean"], lo, hi)
+    assert 5.0 < learnt["nees_mean"] < 40.0  # heavy-tailed over seeds (see docstring)
+    assert np.nanmax(learnt["convergence_s"]) < 150 * 0.05  # every run within 5 % before the loss
+    oracle = depth_study.open_loop_consistency(runs=10, visible_steps=150, loss_steps=60, depth="oracle", seed=3)
+    assert 5.0 < oracle["nees_mean"] < oracle["nees_interval"][1]  # conservative, never over-confident
+    assert 8.0 < oracle["nis_mean"] < oracle["nis_interval"][1]
+
+
+def test_depth_converges_before_the_first_loss_in_exp_like():
+    """The EKF learns depth from a guess 1.5 x the true start depth (4.89 m): within 5 % before the hand comes."""
+    base = depth_study.exp_like_source(max_steps=505)
+    sc0 = scenarios.from_dict(base)
+    guess = 1.5 * depth_study.start_depth(sc0)
+    log = closed_loop.run(scenarios.from_dict(dict(base, depth="ekf", depth_guess=guess)), "ekf")
+    loss_start = closed_loop.loss_windows(log["visible"])[0][0]
+    t_conv = depth_study.convergence_time(log)
+    assert t_conv < log["t"][loss_start]  # observed 6.5 s, the loss at 25 s
+    rel = np.abs(log["z_est"][loss_start] - log["z"][loss_start]) / log["z"][loss_start]
+    assert rel.max() < 0.05
+    assert log.aborted is None
