@@ -1,8 +1,8 @@
 """Benchmark: closed-loop runs per second of ``visloss sweep`` with 1 and 2 workers, and the parallel efficiency.
 
 ``python -m experiments.bench_sweep [--runs N]``. Each measurement is a fresh
-sweep folder (nothing to resume) on a fresh LocalCluster; cluster start-up is
-timed apart. Run it on an otherwise idle machine.
+sweep folder (nothing to resume) on a fresh LocalCluster; cluster start-up and
+a warm-up run on each worker (its imports) are timed apart. Run it on an otherwise idle machine.
 """
 
 from __future__ import annotations
@@ -26,7 +26,11 @@ def measure(workers: int, runs: int) -> dict:
     t0 = time.perf_counter()
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
     client = Client(cluster)
-    client.run(lambda: __import__("experiments.closed_loop"))  # warm the workers' imports
+    # Warm every worker with one short run: its first task otherwise pays ~1 s of imports.
+    warm = sweep.plan({**spec(1), "max_steps": 5})[0]
+    for address in client.scheduler_info()["workers"]:
+        client.submit(sweep.run_cell, warm.scenario, warm.estimator, warm.seeds, (), "warm", workers=[address],
+                      pure=False).result()
     startup = time.perf_counter() - t0
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -40,12 +44,12 @@ def measure(workers: int, runs: int) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=24)
+    parser.add_argument("--runs", type=int, default=48)
     args = parser.parse_args(argv)
     rows = [measure(w, args.runs) for w in (1, 2)]
     for r in rows:
         print(f"{r['workers']} worker(s): {r['runs']} runs in {r['seconds']:.2f} s = {r['runs_per_s']:.2f} runs/s "
-              f"(cluster start-up {r['startup_s']:.2f} s, not counted)")
+              f"(cluster start-up and warm-up {r['startup_s']:.2f} s, not counted)")
     print(f"speed-up with 2 workers: {rows[1]['runs_per_s'] / rows[0]['runs_per_s']:.2f}x")
     return 0
 
