@@ -151,7 +151,7 @@ def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dic
         if not runs:
             continue
         px = sc.camera.camera.pixels_per_unit
-        fig, ax = plt.subplots(figsize=(8, 4.5))
+        fig, ax = plt.subplots(figsize=(9.5, 4.5))
         _shade_losses(ax, runs[0][1], sc.sample_period)
         for name, log in runs:
             s_err, _ = estimation_errors(log, px)
@@ -161,7 +161,7 @@ def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dic
         ax.set_ylabel("||s - s~|| [px] while lost")
         ax.set_title(f"{sc.name}: reconstruction error of every estimator")
         ax.grid(True, which="major", alpha=0.3)
-        ax.legend(fontsize=8, ncol=2)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         save(fig, f"errors_{sc.name}")
 
         fig, ax = plt.subplots(figsize=(8, 5))
