@@ -76,10 +76,13 @@ def flow(psi, qdot, theta, dt, params):
 
 @functools.cache
 def _batched():
-    # Components out, interleaved by numpy: fusing the interleave into the kernel made XLA
-    # recompute the per-sample coefficients for every output element (4x slower).
+    """``jit(vmap(_map))`` over samples; components out, interleaved by numpy.
+
+    Fusing the interleave into the kernel made XLA recompute the per-sample
+    coefficients for every output element (4x slower).
+    """
     jax, _ = _jax()
-    return jax.jit(_map)
+    return jax.jit(jax.vmap(_map, in_axes=(0, 0, 0, 0, None)))
 
 
 def rollout(psi0, qdots, thetas, dts, params):
@@ -102,7 +105,7 @@ def rollout(psi0, qdots, thetas, dts, params):
 
 
 class ExactJaxEstimator(Estimator):
-    """The exact flow in JAX (float64, jit, vmap); same numbers as ``exact`` to ~1e-15."""
+    """The exact flow in JAX (float64, ``jit(vmap(...))``); same numbers as ``exact`` to ~1e-15."""
 
     name = "exact-jax"
     order = None
