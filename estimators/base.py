@@ -151,6 +151,15 @@ class Estimator:
             "baseline": cls.baseline,
         }
 
+    @classmethod
+    def order_label(cls) -> str:
+        """``"exact"``, ``"baseline"``, the order as text, or ``"adaptive"`` (no fixed order)."""
+        if cls.exact:
+            return "exact"
+        if cls.baseline:
+            return "baseline"
+        return str(cls.order) if cls.order else "adaptive"
+
     # -- the pure propagation ------------------------------------------------
     def propagate(self, psi, qdot, theta, dt) -> np.ndarray:
         """``psi`` at ``t_k + dt`` from ``psi`` at ``t_k`` with ``qdot`` held, eq. (5).

@@ -111,10 +111,10 @@ def main(argv: list[str] | None = None) -> int:
         import estimators
 
         for name in estimators.names():
-            props = estimators.get(name).properties()
-            order = "exact" if props["exact"] else (props["order"] or "adaptive")
+            cls = estimators.get(name)
+            props = cls.properties()
             flags = [k for k in ("batched", "differentiable", "provides_covariance") if props[k]]
-            print(f"{name:<10} order={order!s:<6} {' '.join(flags)}")
+            print(f"{name:<10} order={cls.order_label():<9} {' '.join(flags)}")
         return 0
     return 2
 

@@ -33,7 +33,7 @@ class ValidationRow:
     worst_case: str
     singular_max_error: float
     fitted_order: float | None
-    declared_order: int | None
+    declared_order: str
     us_per_step: float
 
 
@@ -97,7 +97,7 @@ def validate(names: list[str], count: int, seed: int, progress: bool = True) -> 
         orders[name] = points
         repeat = 20 if name in ("scipy", "casadi") else 200
         rows.append(
-            ValidationRow(name, e_ivp, e_geo, worst, e_sing, order, type(est).order, time_per_step(est, cases[0], repeat))
+            ValidationRow(name, e_ivp, e_geo, worst, e_sing, order, type(est).order_label(), time_per_step(est, cases[0], repeat))
         )
     return rows, orders
 
@@ -107,7 +107,7 @@ def format_table(rows: list[ValidationRow]) -> str:
     lines = [head, "-" * len(head)]
     for r in rows:
         order = "-" if r.fitted_order is None else f"{r.fitted_order:.2f}"
-        declared = str(r.declared_order) if r.declared_order else ("exact" if r.estimator == "exact" else "adaptive")
+        declared = r.declared_order
         lines.append(
             f"{r.estimator:<10} {r.max_error_vs_solve_ivp:>13.2e} {r.max_error_vs_geometric:>13.2e} "
             f"{r.singular_max_error:>10.2e} {order:>7} {declared:>8} {r.us_per_step:>9.1f}  {r.worst_case}"
@@ -135,7 +135,10 @@ def write_results(rows: list[ValidationRow], orders: dict, out: Path, config: di
     ax.set_ylabel("max relative error vs geometric truth")
     ax.set_title("Convergence of the numerical schemes")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+    else:
+        ax.text(0.5, 0.5, "no estimator with sub-steps validated", transform=ax.transAxes, ha="center")
     return paths + save_figure(fig, out, "convergence")
 
 
