@@ -36,10 +36,37 @@ of the exact flow (steps ``1e-6`` rad/s or m/s and ``1e-7`` s; truncation
 jitters around the nominal one); ``Sigma_d = diag((a (qdot_k - qdot_{k-1}))^2)``
 for encoders that report ``(1 - a) q_k + a q_{k-1}`` (``a = delay_fraction``;
 the error ``a (q_{k-1} - q_k)`` is estimated from the last two measured
-velocities, kept in ``EstimatorState.memory["qdot_prev"]``); and
-``Sigma_m = diag(model_velocity_std^2)``, white velocity noise standing for
-what is not modelled otherwise (a velocity bias ``drift``; 0 by default).
+velocities, kept in ``EstimatorState.memory["qdot_prev"]``, less the
+``2 a^2 sigma_q^2`` that the encoders' noise adds to that difference in
+expectation, not below 0); and ``Sigma_m = diag(model_velocity_std^2)``, white
+velocity noise standing for what is not modelled otherwise (0 by default: a
+velocity bias ``drift`` such as exp-like's 2e-4 was measured not to matter,
+the NEES over a loss being the same with and without it).
 Defaults are exp-like's sensors (``experiments/scenarios/exp-like.toml``).
+
+Depth model error (while the landmark is seen): a first-order filter that learns
+depth from the features alone gains spurious information on it (the linearisation
+at the current, wrong, estimate makes the weakly observable depth look better
+known than it is), so without more its learnt depth is over-confident (exp-like,
+depth learnt from a 50 % wrong guess: NEES over the loss 28.7 for 12 dof; the
+depth errors at the loss common to the points, about 2x their sigma). In the
+prediction that follows an update that saw a point (``memory["seen"]``, set by
+``update``, cleared by ``predict``), the depths get a relative random walk
+
+    Q_z = r^2 (rho z z' + (1 - rho) diag(z^2)),   r = depth_process_rel,  rho = depth_guess_correlation
+
+(one landmark: the depth error is mostly a common scale). Its size is that of the
+relative translation the filter cannot resolve in one period, the jitter of the
+period times the robot's top speed over the landmark's typical depth,
+``r ~ sigma_T v_max / z = 0.003 * 0.3 / 3 = 3e-4`` for exp-like (``z`` about 3 m over
+the visible phase, 5 m at the start). Measured (exp-like, depth learnt from 1.5 x the true
+start depth, ``experiments.depth.consistency``): seeds 100-148, NEES 11.0 in [10.67, 13.41]
+(6e-4: 8.9, too conservative), NIS 7.90 just below [7.950, 8.050]; seeds 0-49, NEES 14.1
+above [10.68, 13.40] (without the term 28.7; one run, seed 19, whose depth converges slowly
+from the wrong guess, averages 188), NIS 7.957 in [7.9505, 8.0496]. The NEES stays
+heavy-tailed over seeds, and seed 149 diverges early (with or without the term).
+Not added during a loss (nothing learns the depth then), nor when the depths are
+given (their measurement, ``depth_std``, dominates).
 
 Measurement: the visible points' features, ``H`` the selection of their
 ``(X, Y)`` rows (linear), ``R = (feature_noise_px / pixels_per_unit)^2 I``
@@ -77,6 +104,8 @@ DEFAULT_PERIOD_JITTER_STD = 0.003
 DEFAULT_FEATURE_NOISE_PX = 1.0
 #: exp-like's encoders report (1 - a) q_k + a q_{k-1}: a fractional delay of a = 0.4 period.
 DEFAULT_DELAY_FRACTION = 0.4
+#: Relative random walk of the depths per period after an update (model-error term, module docstring).
+DEFAULT_DEPTH_PROCESS_REL = 3e-4
 #: Central-difference steps for G (velocity units) and g_T (seconds).
 _H_QDOT = 1e-6
 _H_DT = 1e-7
@@ -132,6 +161,8 @@ class EKFEstimator(ExactEstimator):
         the whole landmark: its error is common to the points; 0.9 by default).
     delay_fraction: the encoders' fractional delay ``a`` (model-error term, module docstring).
     min_depth: floor on a depth after an update, m.
+    depth_process_rel: relative random walk of the depths per period after an update that saw a point
+        (model-error term of the learnt depth, module docstring); 0 turns it off.
     """
 
     name = "ekf"
@@ -148,7 +179,8 @@ class EKFEstimator(ExactEstimator):
                  period_jitter_std: float = DEFAULT_PERIOD_JITTER_STD, feature_noise_px: float = DEFAULT_FEATURE_NOISE_PX,
                  delay_fraction: float = DEFAULT_DELAY_FRACTION,
                  pixels_per_unit: float | None = None, depth_std: float = 1e-5, depth_guess: float | None = None,
-                 depth_guess_std: float | None = None, depth_guess_correlation: float = 0.9, min_depth: float = 1e-2):
+                 depth_guess_std: float | None = None, depth_guess_correlation: float = 0.9, min_depth: float = 1e-2,
+                 depth_process_rel: float = DEFAULT_DEPTH_PROCESS_REL):
         super().__init__(geometry, Dx=Dx, Cx=Cx, Cy=Cy, f=f)
         self.velocity_noise_std = _triple("velocity_noise_std", velocity_noise_std)
         self.model_velocity_std = _triple("model_velocity_std", model_velocity_std)
@@ -169,6 +201,7 @@ class EKFEstimator(ExactEstimator):
         else:
             self.depth_guess_std = None if self.depth_guess is None else 0.5 * self.depth_guess
         self.min_depth = _positive("min_depth", min_depth)
+        self.depth_process_rel = _positive("depth_process_rel", depth_process_rel, allow_zero=True)
         self.depth_guess_correlation = _scalar("depth_guess_correlation", depth_guess_correlation)
         if not 0.0 <= self.depth_guess_correlation < 1.0:
             raise ValueError(f"depth_guess_correlation must be in [0, 1), got depth_guess_correlation = {depth_guess_correlation!r}")
@@ -233,7 +266,18 @@ class EKFEstimator(ExactEstimator):
         gT = (out[6] - out[7]) / (2 * hT)
         return G, gT
 
-    def process_noise(self, psi, qdot, theta, dt, qdot_prev=None) -> np.ndarray:
+    def depth_process_noise(self, psi) -> np.ndarray:
+        """``Q_z = r^2 (rho z z' + (1 - rho) diag(z^2))`` on the depths, ``r = depth_process_rel`` (module docstring)."""
+        psi = np.asarray(psi, dtype=float)
+        n = psi.size // 3
+        z = psi[2 * n :]
+        rho = self.depth_guess_correlation
+        Qz = self.depth_process_rel**2 * (rho * np.outer(z, z) + (1.0 - rho) * np.diag(z**2))
+        Q = np.zeros((psi.size, psi.size))
+        Q[2 * n :, 2 * n :] = Qz
+        return Q
+
+    def process_noise(self, psi, qdot, theta, dt, qdot_prev=None, seen: bool = False) -> np.ndarray:
         """``Q = G (Sigma_q + Sigma_m + Sigma_d) G' + sigma_T^2 g_T g_T'`` (module docstring).
 
         ``Sigma_d = diag((delay_fraction (qdot - qdot_prev))^2)``: the error of a fractional
@@ -242,8 +286,15 @@ class EKFEstimator(ExactEstimator):
         G, gT = self.input_jacobians(psi, qdot, theta, dt)
         var = self.velocity_noise_std**2 + self.model_velocity_std**2
         if qdot_prev is not None:
-            var = var + (self.delay_fraction * (np.asarray(qdot, dtype=float) - np.asarray(qdot_prev, dtype=float)))**2
-        return (G * var) @ G.T + self.period_jitter_std**2 * np.outer(gT, gT)
+            a = self.delay_fraction
+            # (a dq)^2 of *measured* velocities overstates the delay error by the noise of the
+            # difference, 2 a^2 sigma_q^2 in expectation: remove it (not below 0).
+            dq2 = (a * (np.asarray(qdot, dtype=float) - np.asarray(qdot_prev, dtype=float)))**2
+            var = var + np.maximum(dq2 - 2.0 * a**2 * self.velocity_noise_std**2, 0.0)
+        Q = (G * var) @ G.T + self.period_jitter_std**2 * np.outer(gT, gT)
+        if seen and self.depth_process_rel > 0:
+            Q = Q + self.depth_process_noise(psi)
+        return Q
 
     def measurement_noise(self, m: int) -> np.ndarray:
         return np.eye(m) * self.feature_std**2
@@ -299,7 +350,8 @@ class EKFEstimator(ExactEstimator):
         kf.x = psi.reshape(-1, 1).copy()
         kf.P = cov.copy()
         kf.F = self.state_jacobian(psi, qdot, theta, dt)  # filterpy uses F as set before predict()
-        kf.Q = self.process_noise(psi, qdot, theta, dt, state.memory.get("qdot_prev"))
+        kf.Q = self.process_noise(psi, qdot, theta, dt, state.memory.get("qdot_prev"),
+                                  seen=bool(state.memory.get("seen", False)))
         kf.predict(u=(qdot, theta, dt))
         return state.replace(psi=kf.x[:, 0].copy(), cov=_symmetric(kf.P), memory=_remember(state, qdot))
 
@@ -358,14 +410,15 @@ class EKFEstimator(ExactEstimator):
         # z as a column: a 1-D z against a column Hx broadcasts silently in filterpy.
         kf.update(values.reshape(-1, 1), HJacobian=lambda x: H, Hx=lambda x: H @ x, R=R)
         nis = float(kf.y[:, 0] @ kf.SI @ kf.y[:, 0])
-        return self._finish(state, kf.x[:, 0], kf.P, nis, idx.size)
+        return self._finish(state, kf.x[:, 0], kf.P, nis, idx.size, seen=measurement.z is None)
 
-    def _finish(self, state, x, P, nis, dof) -> EstimatorState:
+    def _finish(self, state, x, P, nis, dof, seen: bool = True) -> EstimatorState:
         x = np.array(x, dtype=float)
         n = x.size // 3
         x[2 * n :] = np.maximum(x[2 * n :], self.min_depth)
         memory = dict(state.memory)
-        memory.update(nis=nis, nis_dof=int(dof))
+        # seen: depth learnt from this update's features (none given), for the depth model error of predict
+        memory.update(nis=nis, nis_dof=int(dof), seen=bool(seen))
         return state.replace(psi=x, cov=_symmetric(P), memory=memory)
 
 
@@ -401,7 +454,8 @@ class UKFEstimator(EKFEstimator):
         check_inputs(psi, qdot, theta, dt)
         ukf = self._ukf(psi.size, 1)
         ukf.x, ukf.P = psi.copy(), cov.copy()
-        ukf.Q = self.process_noise(psi, qdot, theta, dt, state.memory.get("qdot_prev"))
+        ukf.Q = self.process_noise(psi, qdot, theta, dt, state.memory.get("qdot_prev"),
+                                  seen=bool(state.memory.get("seen", False)))
         ukf.predict(dt=float(dt), qdot=np.asarray(qdot, dtype=float), theta=float(theta))
         return state.replace(psi=ukf.x.copy(), cov=_symmetric(ukf.P), memory=_remember(state, qdot))
 
@@ -418,12 +472,13 @@ class UKFEstimator(EKFEstimator):
         ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)  # what predict() leaves for update()
         ukf.update(values, R=R)
         nis = float(ukf.y @ ukf.SI @ ukf.y)
-        return self._finish(state, ukf.x, ukf.P, nis, idx.size)
+        return self._finish(state, ukf.x, ukf.P, nis, idx.size, seen=measurement.z is None)
 
 
 def _remember(state: EstimatorState, qdot) -> dict:
     memory = dict(state.memory)
     memory["qdot_prev"] = np.array(qdot, dtype=float)
+    memory["seen"] = False  # set again by the next update that sees a point
     return memory
 
 

@@ -154,9 +154,10 @@ def test_consistency_reduced_open_loop():
     """NEES over a 3 s loss and NIS while seen, 10 seeded runs of exp-like's sensors on a known drive.
 
     Conditions: feature noise 1 px, encoder noise and period jitter (modelled in Q), no encoder delay or
-    drift. Depth learnt (no depth given, 50 % wrong start): the innovations are consistent, NIS inside
-    the two-sided 95 % chi-square interval (observed 8.03 in [7.80, 8.20] here, 8.02 with seed 0); the
-    NEES is heavy-tailed over seeds (observed 11.3 here, inside [9.16, 15.2]; 27.4 with seed 0: a run
+    drift. Depth learnt (no depth given, 50 % wrong start, with the default depth model error
+    ``depth_process_rel``): the innovations are consistent, NIS inside the two-sided 95 % chi-square
+    interval (observed 8.03 in [7.80, 8.20] here, 8.02 with seed 0); the NEES is heavy-tailed over seeds
+    (observed 10.1 here, inside [9.16, 15.2]; 21.0 with seed 0, 27.4 before the depth model error: a run
     whose learnt depth is over-confident), so only bounded. Oracle depth: the filter is conservative
     (observed NEES 7.5 and NIS 9.9 for 12 dof): both below their intervals, never above.
     """
@@ -183,3 +184,22 @@ def test_depth_converges_before_the_first_loss_in_exp_like():
     rel = np.abs(log["z_est"][loss_start] - log["z"][loss_start]) / log["z"][loss_start]
     assert rel.max() < 0.05
     assert log.aborted is None
+
+
+@pytest.mark.parametrize("name", FILTERS)
+def test_depth_model_error_only_after_a_learning_update(name):
+    """Q_z = r^2 (rho z z' + (1 - rho) diag z^2) on the depths after an update that learnt depth; none otherwise."""
+    est = estimators.create(name, depth_guess=3.0, depth_process_rel=1e-3)
+    off = estimators.create(name, depth_guess=3.0, depth_process_rel=0.0)
+    psi = np.array([0.1, 0.0, -0.1, 0.05, 2.0, 2.5])
+    qdot, theta, dt = np.array([0.2, 0.1, -0.1]), 0.1, 0.05
+    dQ = est.process_noise(psi, qdot, theta, dt, seen=True) - off.process_noise(psi, qdot, theta, dt, seen=True)
+    z, rho = psi[4:], est.depth_guess_correlation
+    np.testing.assert_allclose(dQ[4:, 4:], 1e-6 * (rho * np.outer(z, z) + (1 - rho) * np.diag(z**2)), rtol=1e-12)
+    assert not dQ[:4].any() and not dQ[:, :4].any()
+    np.testing.assert_array_equal(est.process_noise(psi, qdot, theta, dt), off.process_noise(psi, qdot, theta, dt))
+    s = psi[:4]
+    learnt = est.update(est.predict(est.reset(Measurement(s=s)), qdot, theta, dt), Measurement(s=s))
+    given = est.update(est.predict(est.reset(Measurement(s=s, z=z)), qdot, theta, dt), Measurement(s=s, z=z))
+    assert learnt.memory["seen"] and not given.memory["seen"]
+    assert not est.predict(learnt, qdot, theta, dt).memory["seen"]  # a loss (no update) adds none
