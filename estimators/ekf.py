@@ -93,6 +93,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import block_diag
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from estimators.base import EstimatorState, Measurement, check_inputs, _scalar
@@ -386,13 +387,7 @@ class EKFEstimator(ExactEstimator):
             idx.append(2 * n + seen)
             values.append(zm[seen])
             blocks.append(np.eye(seen.size) * self.depth_std**2)
-        idx = np.concatenate(idx)
-        R = np.zeros((idx.size, idx.size))
-        o = 0
-        for b in blocks:
-            R[o : o + b.shape[0], o : o + b.shape[0]] = b
-            o += b.shape[0]
-        return idx, np.concatenate(values), R
+        return np.concatenate(idx), np.concatenate(values), block_diag(*blocks)
 
     def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
         """Filterpy's update with the visible points' features (and depths, if given); none visible: unchanged."""
