@@ -25,6 +25,7 @@ from control.avoidance import (
 from control.risk import Envelopes, HeldRisk, hold_and_release, mu_coll as mu_coll_raw, mu_occ as mu_occ_raw
 from control.visual_servoing import blend_visual_servoing, desired_interaction_pinv, visual_servoing_velocity
 from estimators.base import EstimatorState, Measurement
+from robot._checks import require_positive_fields
 from robot.geometry import RobotGeometry
 
 
@@ -48,10 +49,8 @@ class ControlParams:
     pan_guard: float = 1e-3
 
     def __post_init__(self) -> None:
-        for name in ("lambda_vs", "lambda_gc", "k1", "k2", "kv", "kw", "tau_release", "v_max", "w_max", "varpi_max", "pan_guard"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {name} = {value!r}")
+        require_positive_fields(self, ("lambda_vs", "lambda_gc", "k1", "k2", "kv", "kw", "tau_release", "v_max", "w_max",
+                                       "varpi_max", "pan_guard"))
         if not -1.0 <= self.release_cos < 1.0:
             raise ValueError(f"release_cos must be in [-1, 1), got release_cos = {self.release_cos!r}")
 

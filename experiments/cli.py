@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
 
@@ -71,36 +72,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: command -> module whose ``main(args)`` runs it (imported only when used: JAX, Dask, CasADi are slow to import)
+COMMANDS = {
+    "validate": "experiments.validate",
+    "bench": "experiments.bench_estimators",
+    "sweep": "experiments.sweep",
+    "sensitivity": "experiments.sensitivity",
+    "study": "experiments.studies",
+    "compare": "experiments.compare",
+    "run": "experiments.run_cli",
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command == "validate":
-        from experiments import validate
-
-        return validate.main(args)
-    if args.command == "bench":
-        from experiments import bench_estimators
-
-        return bench_estimators.main(args)
-    if args.command == "sweep":
-        from experiments import sweep
-
-        return sweep.main(args)
-    if args.command == "sensitivity":
-        from experiments import sensitivity
-
-        return sensitivity.main(args)
-    if args.command == "study":
-        from experiments import studies
-
-        return studies.main(args)
-    if args.command == "compare":
-        from experiments import compare
-
-        return compare.main(args)
-    if args.command == "run":
-        from experiments import run_cli
-
-        return run_cli.main(args)
+    if args.command in COMMANDS:
+        return importlib.import_module(COMMANDS[args.command]).main(args)
     if args.command == "scenarios":
         from experiments import scenario
 

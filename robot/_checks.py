@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -23,3 +25,11 @@ def require_positive(name: str, value) -> np.ndarray:
         where = f"{name}[{', '.join(map(str, bad))}]" if arr.ndim else name
         raise ValueError(f"{name} must be > 0, got {where} = {float(arr[tuple(bad)])!r}")
     return arr
+
+
+def require_positive_fields(obj, names) -> None:
+    """For a parameters dataclass: every field in ``names`` must be a finite number > 0, named in the error."""
+    for name in names:
+        value = getattr(obj, name)
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {name} = {value!r}")

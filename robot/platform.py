@@ -7,11 +7,11 @@ platform applies them within its limits and moves exactly
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from robot._checks import require_positive_fields
 from robot.kinematics import move
 
 
@@ -28,10 +28,7 @@ class PlatformLimits:
     a_varpi: float = 6.0
 
     def __post_init__(self) -> None:
-        for name in ("radius", "v_max", "w_max", "varpi_max", "a_v", "a_w", "a_varpi"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {name} = {value!r}")
+        require_positive_fields(self, ("radius", "v_max", "w_max", "varpi_max", "a_v", "a_w", "a_varpi"))
 
     def apply(self, command, previous, dt: float) -> np.ndarray:
         """The velocity the platform achieves over the period: rate- then magnitude-limited."""
