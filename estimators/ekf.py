@@ -23,50 +23,57 @@ Prediction over one period, with ``qdot`` held and ``theta_k`` known (eq. (5))::
 
 is a 3x3 block in ``(X, Y, z)`` (:meth:`EKFEstimator.state_jacobian`).
 
+Parametrization: the filter carries the depths as inverse depths,
+``phi = [X1, Y1, ..., 1/z1, ..., 1/zn]`` (``parametrization = "inverse-depth"``,
+the default; ``"depth"`` keeps ``z``). The flow is nearly affine in ``1/z``
+(``X1 = X / (ca + sa Y / f + bz / z)``: the translation enters through
+``bz / z``) and far from affine in ``z``, so linearizing at a wrong depth
+misreads the features' motion much less: from a 50 % wrong guess, the first
+updates in ``z`` overshoot (exp-like, seed 19: +65 % to -40 % in a second, the
+covariance collapsing on the wrong depth, NEES 190 over the loss), in ``1/z``
+they do not (NEES 7.7). The state exposed through the interface stays
+``(psi, cov)`` in ``z``: each call maps ``phi = T(psi)`` and
+``P_phi = D P D'`` with ``D = dT/dpsi = diag(1, ..., -1/z^2)`` at the same
+point, and back, a lossless round trip; ``F``, ``Q`` and measured depths
+are mapped by the chain rule.
+
 Process noise: the robot knows ``qdot`` through its encoders and the period
 only nominally, so
 
-    Q = G (Sigma_q + Sigma_m) G' + sigma_T^2 g_T g_T'
+    Q = G (Sigma_q + Sigma_m + Sigma_d) G' + sigma_T^2 g_T g_T'
 
 with ``G = d Phi / d qdot`` and ``g_T = d Phi / d T`` by central differences
 of the exact flow (steps ``1e-6`` rad/s or m/s and ``1e-7`` s; truncation
 ``O(h^2)``, round-off ``~1e-10`` relative: far below the noise they scale),
 ``Sigma_q = diag(velocity_noise_std^2)`` the encoders' white noise, and the
 *model-error terms*: ``sigma_T = period_jitter_std`` (the actual period
-jitters around the nominal one); ``Sigma_d = diag((a (qdot_k - qdot_{k-1}))^2)``
-for encoders that report ``(1 - a) q_k + a q_{k-1}`` (``a = delay_fraction``;
-the error ``a (q_{k-1} - q_k)`` is estimated from the last two measured
-velocities, kept in ``EstimatorState.memory["qdot_prev"]``, less the
-``2 a^2 sigma_q^2`` that the encoders' noise adds to that difference in
-expectation, not below 0); and ``Sigma_m = diag(model_velocity_std^2)``, white
-velocity noise standing for what is not modelled otherwise (0 by default: a
-velocity bias ``drift`` such as exp-like's 2e-4 was measured not to matter,
-the NEES over a loss being the same with and without it).
-Defaults are exp-like's sensors (``experiments/scenarios/exp-like.toml``).
+jitters around the nominal one); ``Sigma_d`` for encoders that report
+``(1 - a) q_k + a q_{k-1}`` (``a = delay_fraction``): the error
+``a (q_{k-1} - q_k)``, squared, with ``q_k - q_{k-1}`` the slope of the last
+``DELAY_BASELINE_STEPS`` measured velocities (kept in
+``EstimatorState.memory["qdot_history"]``), less the noise that slope
+carries in expectation (:meth:`EKFEstimator.delay_variance`; with the
+one-period difference instead, the clipped noise inflates ``Q``: NIS 7.88
+instead of 8.00 on 8 dof, seeds 0-16); and ``Sigma_m =
+diag(model_velocity_std^2)``, white velocity noise standing for what is not
+modelled otherwise (0 by default: a velocity bias ``drift`` such as
+exp-like's 2e-4 was measured not to matter, the NEES over a loss being the
+same with and without it). Defaults are exp-like's sensors
+(``experiments/scenarios/exp-like.toml``).
 
-Depth model error (while the landmark is seen): a first-order filter that learns
-depth from the features alone gains spurious information on it (the linearisation
-at the current, wrong, estimate makes the weakly observable depth look better
-known than it is), so without more its learnt depth is over-confident (exp-like,
-depth learnt from a 50 % wrong guess: NEES over the loss 28.7 for 12 dof; the
-depth errors at the loss common to the points, about 2x their sigma). In the
-prediction that follows an update that saw a point (``memory["seen"]``, set by
-``update``, cleared by ``predict``), the depths get a relative random walk
+Depth model error (optional, ``depth_process_rel = r``, 0 by default): in the
+prediction that follows an update that saw a point (``memory["seen"]``, set
+by ``update``, cleared by ``predict``), a relative random walk of the depths
 
-    Q_z = r^2 (rho z z' + (1 - rho) diag(z^2)),   r = depth_process_rel,  rho = depth_guess_correlation
+    Q_z = r^2 (rho z z' + (1 - rho) diag(z^2)),   rho = depth_guess_correlation
 
-(one landmark: the depth error is mostly a common scale). Its size is that of the
-relative translation the filter cannot resolve in one period, the jitter of the
-period times the robot's top speed over the landmark's typical depth,
-``r ~ sigma_T v_max / z = 0.003 * 0.3 / 3 = 3e-4`` for exp-like (``z`` about 3 m over
-the visible phase, 5 m at the start). Measured (exp-like, depth learnt from 1.5 x the true
-start depth, ``experiments.depth.consistency``): seeds 100-148, NEES 11.0 in [10.67, 13.41]
-(6e-4: 8.9, too conservative), NIS 7.90 just below [7.950, 8.050]; seeds 0-49, NEES 14.1
-above [10.68, 13.40] (without the term 28.7; one run, seed 19, whose depth converges slowly
-from the wrong guess, averages 188), NIS 7.957 in [7.9505, 8.0496]. The NEES stays
-heavy-tailed over seeds, and seed 149 diverges early (with or without the term).
-Not added during a loss (nothing learns the depth then), nor when the depths are
-given (their measurement, ``depth_std``, dominates).
+for a filter that still gains spurious information on the weakly observable
+depth. It was needed in ``z`` (``parametrization = "depth"``: NEES over the
+loss 28.7 without, 14.1 with ``r = 3e-4``, above the 95 % interval
+[10.68, 13.40] for seeds 0-49); in inverse depth it is not (the NEES is in
+its interval without it, and ``r = 3e-4`` makes the filter conservative,
+NEES 8.6). Never added during a loss (nothing learns the depth then), nor
+when the depths are given.
 
 Measurement: the visible points' features, ``H`` the selection of their
 ``(X, Y)`` rows (linear), ``R = (feature_noise_px / pixels_per_unit)^2 I``
@@ -105,8 +112,12 @@ DEFAULT_PERIOD_JITTER_STD = 0.003
 DEFAULT_FEATURE_NOISE_PX = 1.0
 #: exp-like's encoders report (1 - a) q_k + a q_{k-1}: a fractional delay of a = 0.4 period.
 DEFAULT_DELAY_FRACTION = 0.4
-#: Relative random walk of the depths per period after an update (model-error term, module docstring).
-DEFAULT_DEPTH_PROCESS_REL = 3e-4
+#: Relative random walk of the depths per period after an update (optional model-error term, module docstring).
+DEFAULT_DEPTH_PROCESS_REL = 0.0
+#: Periods over which the delay error's velocity difference is estimated (:meth:`EKFEstimator.delay_variance`).
+DELAY_BASELINE_STEPS = 4
+#: How the filter carries depth internally (module docstring, "Parametrization").
+PARAMETRIZATIONS = ("inverse-depth", "depth")
 #: Central-difference steps for G (velocity units) and g_T (seconds).
 _H_QDOT = 1e-6
 _H_DT = 1e-7
@@ -161,9 +172,11 @@ class EKFEstimator(ExactEstimator):
     depth_guess_correlation: correlation of the points' depth errors under the guess (one guess for
         the whole landmark: its error is common to the points; 0.9 by default).
     delay_fraction: the encoders' fractional delay ``a`` (model-error term, module docstring).
-    min_depth: floor on a depth after an update, m.
+    min_depth, max_depth: bounds on a depth after an update, m.
     depth_process_rel: relative random walk of the depths per period after an update that saw a point
-        (model-error term of the learnt depth, module docstring); 0 turns it off.
+        (optional model-error term of the learnt depth, module docstring); 0 (default) turns it off.
+    parametrization: ``"inverse-depth"`` (default) or ``"depth"``: how the filter carries depth
+        internally (module docstring); the interface's ``psi`` and ``cov`` are in ``z`` either way.
     """
 
     name = "ekf"
@@ -181,7 +194,8 @@ class EKFEstimator(ExactEstimator):
                  delay_fraction: float = DEFAULT_DELAY_FRACTION,
                  pixels_per_unit: float | None = None, depth_std: float = 1e-5, depth_guess: float | None = None,
                  depth_guess_std: float | None = None, depth_guess_correlation: float = 0.9, min_depth: float = 1e-2,
-                 depth_process_rel: float = DEFAULT_DEPTH_PROCESS_REL):
+                 max_depth: float = 1e3, depth_process_rel: float = DEFAULT_DEPTH_PROCESS_REL,
+                 parametrization: str = "inverse-depth"):
         super().__init__(geometry, Dx=Dx, Cx=Cx, Cy=Cy, f=f)
         self.velocity_noise_std = _triple("velocity_noise_std", velocity_noise_std)
         self.model_velocity_std = _triple("model_velocity_std", model_velocity_std)
@@ -202,6 +216,12 @@ class EKFEstimator(ExactEstimator):
         else:
             self.depth_guess_std = None if self.depth_guess is None else 0.5 * self.depth_guess
         self.min_depth = _positive("min_depth", min_depth)
+        self.max_depth = _positive("max_depth", max_depth)
+        if not self.max_depth > self.min_depth:
+            raise ValueError(f"max_depth must be > min_depth = {self.min_depth}, got max_depth = {max_depth!r}")
+        if parametrization not in PARAMETRIZATIONS:
+            raise ValueError(f"parametrization must be one of {PARAMETRIZATIONS}, got parametrization = {parametrization!r}")
+        self.parametrization = parametrization
         self.depth_process_rel = _positive("depth_process_rel", depth_process_rel, allow_zero=True)
         self.depth_guess_correlation = _scalar("depth_guess_correlation", depth_guess_correlation)
         if not 0.0 <= self.depth_guess_correlation < 1.0:
@@ -212,7 +232,8 @@ class EKFEstimator(ExactEstimator):
         return (f"{type(self).__name__}(Dx={g.Dx}, Cx={g.Cx}, Cy={g.Cy}, f={self.f}, "
                 f"velocity_noise_std={self.velocity_noise_std.tolist()}, model_velocity_std={self.model_velocity_std.tolist()}, "
                 f"period_jitter_std={self.period_jitter_std}, feature_noise_px={self.feature_noise_px}, "
-                f"depth_std={self.depth_std}, depth_guess={self.depth_guess}, depth_guess_std={self.depth_guess_std})")
+                f"depth_std={self.depth_std}, depth_guess={self.depth_guess}, depth_guess_std={self.depth_guess_std}, "
+                f"parametrization={self.parametrization!r})")
 
     # -- model -------------------------------------------------------------------------
     @property
@@ -278,20 +299,29 @@ class EKFEstimator(ExactEstimator):
         Q[2 * n :, 2 * n :] = Qz
         return Q
 
-    def process_noise(self, psi, qdot, theta, dt, qdot_prev=None, seen: bool = False) -> np.ndarray:
+    def delay_variance(self, qdot, history=()) -> np.ndarray:
+        """``Sigma_d``: variance of the error ``a (q_{k-1} - q_k)`` of encoders with a fractional delay ``a``.
+
+        ``q_k - q_{k-1}`` is estimated by the slope of the measured velocities over the last
+        ``j <= DELAY_BASELINE_STEPS`` periods, ``(qdot - history[0]) / j`` (``history``: the previous
+        measured velocities, oldest first). The longer baseline divides the noise of the difference
+        by ``j^2``, ``2 sigma_q^2 / j^2``, which is removed (not below 0). Zero without a history.
+        """
+        a = self.delay_fraction
+        if a == 0 or len(history) == 0:
+            return np.zeros(3)
+        j = len(history)
+        slope = (np.asarray(qdot, dtype=float) - np.asarray(history[0], dtype=float)) / j
+        return np.maximum((a * slope) ** 2 - 2.0 * (a * self.velocity_noise_std / j) ** 2, 0.0)
+
+    def process_noise(self, psi, qdot, theta, dt, qdot_history=(), seen: bool = False) -> np.ndarray:
         """``Q = G (Sigma_q + Sigma_m + Sigma_d) G' + sigma_T^2 g_T g_T'`` (module docstring).
 
-        ``Sigma_d = diag((delay_fraction (qdot - qdot_prev))^2)``: the error of a fractional
-        delay, from the last two measured velocities (none before the first period).
+        ``Sigma_d`` (:meth:`delay_variance`) from the previous measured velocities ``qdot_history``
+        (oldest first; none before the first period); ``seen``: add the depth model error.
         """
         G, gT = self.input_jacobians(psi, qdot, theta, dt)
-        var = self.velocity_noise_std**2 + self.model_velocity_std**2
-        if qdot_prev is not None:
-            a = self.delay_fraction
-            # (a dq)^2 of *measured* velocities overstates the delay error by the noise of the
-            # difference, 2 a^2 sigma_q^2 in expectation: remove it (not below 0).
-            dq2 = (a * (np.asarray(qdot, dtype=float) - np.asarray(qdot_prev, dtype=float)))**2
-            var = var + np.maximum(dq2 - 2.0 * a**2 * self.velocity_noise_std**2, 0.0)
+        var = self.velocity_noise_std**2 + self.model_velocity_std**2 + self.delay_variance(qdot, qdot_history)
         Q = (G * var) @ G.T + self.period_jitter_std**2 * np.outer(gT, gT)
         if seen and self.depth_process_rel > 0:
             Q = Q + self.depth_process_noise(psi)
@@ -343,21 +373,71 @@ class EKFEstimator(ExactEstimator):
             raise ValueError(f"cov must be a finite ({psi.size}, {psi.size}) matrix, got shape {cov.shape}")
         return cov
 
-    def predict(self, state: EstimatorState, qdot, theta, dt) -> EstimatorState:
-        """Filterpy's predict: mean by the exact flow, ``P = F P F' + Q``."""
+    # -- parametrization (module docstring) -------------------------------------------
+    def _depth_coordinate(self, z) -> np.ndarray:
+        """The filter's depth coordinate of depths ``z``: ``1 / z`` (inverse depth) or ``z``; its own inverse."""
+        z = np.asarray(z, dtype=float)
+        return 1.0 / z if self.parametrization == "inverse-depth" else z.copy()
+
+    def _depth_derivative(self, z) -> np.ndarray:
+        """``d (depth coordinate) / d z``: ``-1 / z^2`` or 1."""
+        z = np.asarray(z, dtype=float)
+        return -1.0 / z**2 if self.parametrization == "inverse-depth" else np.ones_like(z)
+
+    def _depth_scale(self, psi: np.ndarray) -> np.ndarray:
+        """Diagonal of ``D = d phi / d psi``: ones on the features, :meth:`_depth_derivative` on the depths."""
+        n = psi.size // 3
+        return np.concatenate([np.ones(2 * n), self._depth_derivative(psi[2 * n :])])
+
+    def _to_filter(self, psi: np.ndarray, cov: np.ndarray | None = None):
+        """``psi -> phi`` (also batched), and ``cov -> D cov D`` with ``D = d phi / d psi`` at ``psi``."""
+        phi = np.array(psi, dtype=float)
+        n = phi.shape[-1] // 3
+        phi[..., 2 * n :] = self._depth_coordinate(phi[..., 2 * n :])
+        if cov is None:
+            return phi
+        d = self._depth_scale(np.asarray(psi, dtype=float))
+        return phi, cov * np.outer(d, d)
+
+    def _from_filter(self, phi: np.ndarray, P: np.ndarray | None = None):
+        """The inverse of :meth:`_to_filter`, the covariance mapped at the same point (a lossless round trip)."""
+        psi = self._to_filter(phi)  # 1/x is its own inverse
+        if P is None:
+            return psi
+        d = self._depth_scale(psi)
+        return psi, _symmetric(P / np.outer(d, d))
+
+    def _filter_flow(self, phi, qdot, theta, dt):
+        """The exact flow in the filter's coordinates (``phi`` of shape ``(3n,)`` or ``(B, 3n)``)."""
+        return self._to_filter(self.propagate(self._from_filter(phi), qdot, theta, dt))
+
+    def _filter_prior(self, state: EstimatorState, qdot, theta, dt):
+        """``(phi, P)`` of the state, the flow's mean ``psi1``, and ``Q`` mapped into the filter's coordinates at it."""
         psi = np.asarray(state.psi, dtype=float)
         cov = self._checked_cov(state)
-        kf = _ExactFlowEKF(psi.size, 1, self.propagate)
-        kf.x = psi.reshape(-1, 1).copy()
-        kf.P = cov.copy()
-        kf.F = self.state_jacobian(psi, qdot, theta, dt)  # filterpy uses F as set before predict()
-        kf.Q = self.process_noise(psi, qdot, theta, dt, state.memory.get("qdot_prev"),
-                                  seen=bool(state.memory.get("seen", False)))
+        psi1 = self.propagate(psi, qdot, theta, dt)
+        d1 = self._depth_scale(psi1)
+        Q = self.process_noise(psi, qdot, theta, dt, state.memory.get("qdot_history", ()),
+                               seen=bool(state.memory.get("seen", False)))
+        phi, P = self._to_filter(psi, cov)
+        return psi, phi, P, psi1, Q * np.outer(d1, d1)
+
+    def predict(self, state: EstimatorState, qdot, theta, dt) -> EstimatorState:
+        """Filterpy's predict: mean by the exact flow, ``P = F P F' + Q`` (in the filter's coordinates)."""
+        psi, phi, P, psi1, Q = self._filter_prior(state, qdot, theta, dt)
+        kf = _ExactFlowEKF(psi.size, 1, self._filter_flow)
+        kf.x = phi.reshape(-1, 1)
+        kf.P = P
+        # chain rule: F_phi = D(psi1) F D(psi)^-1; filterpy uses F as set before predict()
+        kf.F = self._depth_scale(psi1)[:, None] * self.state_jacobian(psi, qdot, theta, dt) / self._depth_scale(psi)
+        kf.Q = Q
         kf.predict(u=(qdot, theta, dt))
-        return state.replace(psi=kf.x[:, 0].copy(), cov=_symmetric(kf.P), memory=_remember(state, qdot))
+        psi_out, cov_out = self._from_filter(kf.x[:, 0], kf.P)
+        return state.replace(psi=psi_out, cov=cov_out, memory=_remember(state, qdot))
 
     def _measurement(self, state: EstimatorState, measurement: Measurement):
-        """Indices of ``psi`` measured, the measured values and their noise covariance (``None`` if nothing is seen)."""
+        """Indices of ``phi`` measured, the measured values and their noise covariance, in the filter's
+        coordinates (``None`` if nothing is seen)."""
         psi = np.asarray(state.psi, dtype=float)
         n = psi.size // 3
         s = np.asarray(measurement.s, dtype=float)
@@ -385,8 +465,9 @@ class EKFEstimator(ExactEstimator):
             if not (np.isfinite(zm[seen]).all() and (zm[seen] > 0).all()):
                 raise ValueError("depth z must be finite and > 0 for the visible points")
             idx.append(2 * n + seen)
-            values.append(zm[seen])
-            blocks.append(np.eye(seen.size) * self.depth_std**2)
+            # a measured depth z (std sigma) is 1/z with std sigma/z^2 in inverse depth (sigma << z)
+            values.append(self._depth_coordinate(zm[seen]))
+            blocks.append(np.diag((self._depth_derivative(zm[seen]) * self.depth_std) ** 2))
         return np.concatenate(idx), np.concatenate(values), block_diag(*blocks)
 
     def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
@@ -396,25 +477,28 @@ class EKFEstimator(ExactEstimator):
         if meas is None:
             return state
         idx, values, R = meas
-        psi = np.asarray(state.psi, dtype=float)
-        H = np.zeros((idx.size, psi.size))
+        phi, P = self._to_filter(np.asarray(state.psi, dtype=float), cov)
+        H = np.zeros((idx.size, phi.size))
         H[np.arange(idx.size), idx] = 1.0
-        kf = ExtendedKalmanFilter(psi.size, idx.size)
-        kf.x = psi.reshape(-1, 1).copy()
-        kf.P = cov.copy()
+        kf = ExtendedKalmanFilter(phi.size, idx.size)
+        kf.x = phi.reshape(-1, 1)
+        kf.P = P
         # z as a column: a 1-D z against a column Hx broadcasts silently in filterpy.
         kf.update(values.reshape(-1, 1), HJacobian=lambda x: H, Hx=lambda x: H @ x, R=R)
         nis = float(kf.y[:, 0] @ kf.SI @ kf.y[:, 0])
         return self._finish(state, kf.x[:, 0], kf.P, nis, idx.size, seen=measurement.z is None)
 
-    def _finish(self, state, x, P, nis, dof, seen: bool = True) -> EstimatorState:
-        x = np.array(x, dtype=float)
-        n = x.size // 3
-        x[2 * n :] = np.maximum(x[2 * n :], self.min_depth)
+    def _finish(self, state, phi, P, nis, dof, seen: bool = True) -> EstimatorState:
+        """Depths kept in ``[min_depth, max_depth]`` (in the filter's coordinates), back to ``(psi, cov)``."""
+        phi = np.array(phi, dtype=float)
+        n = phi.size // 3
+        lo, hi = sorted(self._depth_coordinate([self.min_depth, self.max_depth]))
+        phi[2 * n :] = np.clip(phi[2 * n :], lo, hi)
+        psi, cov = self._from_filter(phi, P)
         memory = dict(state.memory)
         # seen: depth learnt from this update's features (none given), for the depth model error of predict
         memory.update(nis=nis, nis_dof=int(dof), seen=bool(seen))
-        return state.replace(psi=x, cov=_symmetric(P), memory=memory)
+        return state.replace(psi=psi, cov=cov, memory=memory)
 
 
 class UKFEstimator(EKFEstimator):
@@ -440,19 +524,16 @@ class UKFEstimator(EKFEstimator):
         return _ExactFlowUKF(dim_x, dim_z, 1.0, hx, self._batched_flow, points)
 
     def _batched_flow(self, sigmas, dt, qdot=None, theta=None):
-        return self.propagate(sigmas, qdot, theta, dt)
+        return self._filter_flow(sigmas, qdot, theta, dt)
 
     def predict(self, state: EstimatorState, qdot, theta, dt) -> EstimatorState:
-        """Filterpy's UKF predict: sigma points through the exact flow, plus ``Q``."""
-        psi = np.asarray(state.psi, dtype=float)
-        cov = self._checked_cov(state)
-        check_inputs(psi, qdot, theta, dt)
+        """Filterpy's UKF predict: sigma points through the exact flow, plus ``Q`` (in the filter's coordinates)."""
+        psi, phi, P, _, Q = self._filter_prior(state, qdot, theta, dt)
         ukf = self._ukf(psi.size, 1)
-        ukf.x, ukf.P = psi.copy(), cov.copy()
-        ukf.Q = self.process_noise(psi, qdot, theta, dt, state.memory.get("qdot_prev"),
-                                  seen=bool(state.memory.get("seen", False)))
+        ukf.x, ukf.P, ukf.Q = phi, P, Q
         ukf.predict(dt=float(dt), qdot=np.asarray(qdot, dtype=float), theta=float(theta))
-        return state.replace(psi=ukf.x.copy(), cov=_symmetric(ukf.P), memory=_remember(state, qdot))
+        psi_out, cov_out = self._from_filter(ukf.x, ukf.P)
+        return state.replace(psi=psi_out, cov=cov_out, memory=_remember(state, qdot))
 
     def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
         """Filterpy's UKF update with the visible points (linear ``h``: the selection of their entries)."""
@@ -461,9 +542,9 @@ class UKFEstimator(EKFEstimator):
         if meas is None:
             return state
         idx, values, R = meas
-        psi = np.asarray(state.psi, dtype=float)
-        ukf = self._ukf(psi.size, idx.size, hx=lambda x: x[idx])
-        ukf.x, ukf.P = psi.copy(), cov.copy()
+        phi, P = self._to_filter(np.asarray(state.psi, dtype=float), cov)
+        ukf = self._ukf(phi.size, idx.size, hx=lambda x: x[idx])
+        ukf.x, ukf.P = phi, P
         ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)  # what predict() leaves for update()
         ukf.update(values, R=R)
         nis = float(ukf.y @ ukf.SI @ ukf.y)
@@ -472,7 +553,8 @@ class UKFEstimator(EKFEstimator):
 
 def _remember(state: EstimatorState, qdot) -> dict:
     memory = dict(state.memory)
-    memory["qdot_prev"] = np.array(qdot, dtype=float)
+    history = tuple(memory.get("qdot_history", ())) + (np.array(qdot, dtype=float),)
+    memory["qdot_history"] = history[-DELAY_BASELINE_STEPS:]
     memory["seen"] = False  # set again by the next update that sees a point
     return memory
 

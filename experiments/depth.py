@@ -36,6 +36,8 @@ from robot.landmark import camera_coordinates
 DEPTH_OPTIONS = ("oracle", "fixed", "ekf")
 #: The wrong start guess of the study: the true mean depth at the start times this.
 GUESS_FACTOR = 1.5
+#: (filter, depth option) pairs whose NEES/NIS the study measures: the filter learning depth, given it, and the UKF.
+CONSISTENCY_CASES = (("ekf", "ekf"), ("ekf", "oracle"), ("ukf", "ekf"))
 #: Tolerance of "converged": every point's depth within 5 % of the truth.
 CONVERGED = 0.05
 
@@ -224,7 +226,8 @@ def depth_study(out: Path, quick: bool = False) -> dict:
     # The EKF's own covariance: one recorded run per depth option (3-sigma bands), then the Monte Carlo.
     bands = {d: filter_run(dict(base, depth=d, depth_guess=guess), sc0.seed, "ekf") for d in ("oracle", "ekf")}
     seeds = range(4) if quick else range(50)
-    cons = {d: consistency(dict(base, depth=d, depth_guess=guess), seeds, "ekf") for d in ("ekf",)}
+    cons = {f"{est}, depth={d}": consistency(dict(base, depth=d, depth_guess=guess), seeds, est)
+            for est, d in CONSISTENCY_CASES}
     data = {"guess_factor": GUESS_FACTOR, "depth_guess_m": guess, "true_start_depth_m": start_depth(sc0),
             "quick": quick, "rows": rows, "consistency": cons,
             "ekf_depth_convergence_s": convergence_time(bands["ekf"].log), "elapsed_s": time.perf_counter() - t0}
@@ -283,10 +286,10 @@ def _figure(logs, bands, cons, sc, px, names):
     ax.grid(alpha=0.3, which="both")
     # (c) NEES over the loss window
     ax = axes[1, 1]
-    for d, c in cons.items():
-        ax.plot(np.arange(len(c["nees_per_step"])) * sc.sample_period, c["nees_per_step"], label=f"ekf, depth={d}")
-        lo, hi = c["nees_interval"]
-        ax.axhspan(lo, hi, color="g", alpha=0.1)
+    for label, c in cons.items():
+        ax.plot(np.arange(len(c["nees_per_step"])) * sc.sample_period, c["nees_per_step"], lw=1, label=label)
+    lo, hi = next(iter(cons.values()))["nees_interval"]
+    ax.axhspan(lo, hi, color="g", alpha=0.1)
     ax.axhline(3 * n, color="g", lw=0.8)
     ax.set_xlabel("time since the loss [s]")
     ax.set_ylabel(f"average NEES (dof {3 * n})")

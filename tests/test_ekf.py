@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import estimators
-from estimators import Measurement
+from estimators import EstimatorState, Measurement
 from experiments import closed_loop, depth as depth_study
 from experiments import scenario as scenarios
 from experiments.scenario import ScenarioError
@@ -154,18 +154,19 @@ def test_consistency_reduced_open_loop():
     """NEES over a 3 s loss and NIS while seen, 10 seeded runs of exp-like's sensors on a known drive.
 
     Conditions: feature noise 1 px, encoder noise and period jitter (modelled in Q), no encoder delay or
-    drift. Depth learnt (no depth given, 50 % wrong start, with the default depth model error
-    ``depth_process_rel``): the innovations are consistent, NIS inside the two-sided 95 % chi-square
-    interval (observed 8.03 in [7.80, 8.20] here, 8.02 with seed 0); the NEES is heavy-tailed over seeds
-    (observed 10.1 here, inside [9.16, 15.2]; 21.0 with seed 0, 27.4 before the depth model error: a run
-    whose learnt depth is over-confident), so only bounded. Oracle depth: the filter is conservative
-    (observed NEES 7.5 and NIS 9.9 for 12 dof): both below their intervals, never above.
+    drift. Depth learnt from a 50 % wrong start (no depth given): NEES and NIS inside their two-sided
+    95 % chi-square intervals (observed NEES 11.0 in [9.16, 15.2] and NIS 8.02 in [7.80, 8.20] here;
+    12.2 and 7.96 with seed 0; in z instead of 1/z, NEES 21.0 with seed 0, 27.4 before any depth
+    model error). Oracle depth: the simulator's depth is exact while the filter allows ``depth_std``,
+    so the four depth directions contribute about nothing: conservative (observed NEES 7.5 and NIS 9.9
+    for 12 dof), below the intervals, never above.
     """
     learnt = depth_study.open_loop_consistency(runs=10, visible_steps=150, loss_steps=60, depth="ekf", seed=3)
     lo, hi = learnt["nis_interval"]
     assert learnt["nis_dof"] == 8.0
     assert lo < learnt["nis_mean"] < hi, (learnt["nis_mean"], lo, hi)
-    assert 5.0 < learnt["nees_mean"] < 40.0  # heavy-tailed over seeds (see docstring)
+    lo, hi = learnt["nees_interval"]
+    assert lo < learnt["nees_mean"] < hi, (learnt["nees_mean"], lo, hi)
     assert np.nanmax(learnt["convergence_s"]) < 150 * 0.05  # every run within 5 % before the loss
     oracle = depth_study.open_loop_consistency(runs=10, visible_steps=150, loss_steps=60, depth="oracle", seed=3)
     assert 5.0 < oracle["nees_mean"] < oracle["nees_interval"][1]  # conservative, never over-confident
@@ -203,3 +204,88 @@ def test_depth_model_error_only_after_a_learning_update(name):
     given = est.update(est.predict(est.reset(Measurement(s=s, z=z)), qdot, theta, dt), Measurement(s=s, z=z))
     assert learnt.memory["seen"] and not given.memory["seen"]
     assert not est.predict(learnt, qdot, theta, dt).memory["seen"]  # a loss (no update) adds none
+
+
+def test_prediction_covariance_is_the_same_in_either_parametrization(rng):
+    """Linearized propagation is invariant under the chain rule: predicting in 1/z and mapping back gives
+    the covariance ``F P F' + Q`` of the filter in z (an independent check of the mapped F and Q)."""
+    inv, direct = (estimators.create("ekf", parametrization=p) for p in ("inverse-depth", "depth"))
+    for k in range(5):
+        psi, qdot, theta, dt = random_case(rng, (1, 4, 9)[k % 3])
+        n = psi.size // 3
+        A = rng.normal(size=(3 * n, 3 * n))
+        cov = 1e-4 * (A @ A.T + np.eye(3 * n))
+        state = EstimatorState(psi=psi, cov=cov, memory={"qdot_history": (qdot - 0.01,)})
+        a, b = inv.predict(state, qdot, theta, dt), direct.predict(state, qdot, theta, dt)
+        np.testing.assert_allclose(a.psi, b.psi, rtol=1e-12)
+        F = direct.state_jacobian(psi, qdot, theta, dt)
+        want = F @ cov @ F.T + direct.process_noise(psi, qdot, theta, dt, (qdot - 0.01,))
+        np.testing.assert_allclose(b.cov, want, rtol=1e-10, atol=1e-18)
+        np.testing.assert_allclose(a.cov, want, rtol=1e-8, atol=1e-16)
+
+
+def test_inverse_depth_update_is_the_kalman_update_in_inverse_depth(rng):
+    """One update from a wide depth prior, against the Kalman equations written out in (X, Y, 1/z)."""
+    est = estimators.create("ekf", depth_guess=4.0)
+    n = 2
+    s = np.array([0.1, -0.05, -0.08, 0.02])
+    state = est.predict(est.reset(Measurement(s=s)), np.array([0.25, 0.2, -0.1]), 0.05, 0.05)
+    meas = s + np.array([0.004, -0.003, 0.002, 0.001])
+    got = est.update(state, Measurement(s=meas))
+    z = state.psi[2 * n :]
+    D = np.diag(np.concatenate([np.ones(2 * n), -1.0 / z**2]))
+    phi, P = np.concatenate([state.psi[: 2 * n], 1.0 / z]), D @ state.cov @ D
+    H = np.eye(3 * n)[: 2 * n]
+    S = H @ P @ H.T + est.measurement_noise(2 * n)
+    K = P @ H.T @ np.linalg.inv(S)
+    phi1, P1 = phi + K @ (meas - phi[: 2 * n]), (np.eye(3 * n) - K @ H) @ P
+    z1 = 1.0 / phi1[2 * n :]
+    D1 = np.diag(np.concatenate([np.ones(2 * n), -1.0 / z1**2]))
+    np.testing.assert_allclose(got.psi, np.concatenate([phi1[: 2 * n], z1]), rtol=1e-10)
+    Dinv = np.linalg.inv(D1)
+    np.testing.assert_allclose(got.cov, Dinv @ P1 @ Dinv, rtol=1e-7, atol=1e-14)
+    # in z the same update moves the depths differently (a linearization at the wrong depth)
+    direct = estimators.create("ekf", depth_guess=4.0, parametrization="depth").update(state, Measurement(s=meas))
+    assert np.max(np.abs(direct.psi[2 * n :] - got.psi[2 * n :])) > 1e-6
+
+
+def test_delay_variance_is_unbiased_for_a_ramp(rng):
+    """Encoders reporting (1 - a) q_k + a q_{k-1} + noise on a velocity ramp: the mean of Sigma_d over many
+    draws is (a dq)^2, the variance of the delay's error (within 5 %); none without delay or history."""
+    est = estimators.create("ekf")
+    a, sigma = est.delay_fraction, est.velocity_noise_std
+    dq = np.array([0.006, 0.004, -0.005])  # per period, exp-like's accelerations
+    q = np.arange(6)[:, None] * dq
+    clean = (1 - a) * q[1:] + a * q[:-1]  # measured, before noise, periods 1..5
+    draws = np.array([est.delay_variance(m[-1], tuple(m[:-1]))
+                      for m in (clean + rng.normal(size=(20000, 5, 3)) * sigma)])
+    np.testing.assert_allclose(draws.mean(axis=0), (a * dq) ** 2, rtol=0.05)
+    assert not est.delay_variance(clean[-1]).any()
+    assert not estimators.create("ekf", delay_fraction=0.0).delay_variance(clean[-1], tuple(clean[:-1])).any()
+
+
+@pytest.mark.parametrize("options, name", [({"parametrization": "log-depth"}, "parametrization"),
+                                           ({"max_depth": 0.005}, "max_depth"),
+                                           ({"delay_fraction": 1.0}, "delay_fraction")])
+def test_bad_filter_options_are_named(options, name):
+    with pytest.raises(ValueError, match=name):
+        estimators.create("ekf", **options)
+
+
+@pytest.mark.slow
+def test_consistency_closed_loop_exp_like_reduced():
+    """The acceptance check of the depth study in a reduced size: 8 seeded closed-loop exp-like runs, depth
+    learnt from 1.5 x the true start depth (hand occlusion, encoder delay and drift, period jitter).
+
+    Average NEES over the loss and NIS while seen inside their two-sided 95 % intervals (observed seeds
+    0-7: NEES 12.0 in [8.85, 15.6], NIS 8.01 in [7.88, 8.12]; the full study, seeds 0-49: NEES 11.05 in
+    [10.68, 13.40], NIS 8.027 in [7.9505, 8.0496]; seeds 100-149: 11.72 and 7.984).
+    """
+    base = depth_study.exp_like_source()
+    guess = depth_study.GUESS_FACTOR * depth_study.start_depth(scenarios.from_dict(base))
+    c = depth_study.consistency(dict(base, depth="ekf", depth_guess=guess), range(8), "ekf")
+    assert c["nees_dof"] == 12 and c["loss_steps"] > 300
+    lo, hi = c["nees_interval"]
+    assert lo < c["nees_mean"] < hi, (c["nees_mean"], lo, hi)
+    lo, hi = c["nis_interval"]
+    assert lo < c["nis_mean"] < hi, (c["nis_mean"], lo, hi)
