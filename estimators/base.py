@@ -240,6 +240,29 @@ def _first_bad(name: str, arr: np.ndarray, bad: np.ndarray, rule: str) -> ValueE
     return ValueError(f"{name} must be {rule}, got {where} = {float(arr[idx])!r}")
 
 
+def check_covariance(name: str, M, size: int) -> np.ndarray:
+    """``M`` as a float ``(size, size)`` covariance: finite, symmetric (to 1e-9 relative) and positive definite.
+
+    Raises ``ValueError`` naming ``name``; positive definiteness by a Cholesky factorization, so a
+    covariance that has lost it in a filter (or a user's noise matrix that never had it) stops here.
+    """
+    M = np.asarray(M, dtype=float)
+    if M.shape != (size, size):
+        raise ValueError(f"{name} must have shape ({size}, {size}), got shape {M.shape}")
+    if not np.isfinite(M).all():
+        raise ValueError(f"{name} must be finite")
+    scale = float(np.max(np.abs(M))) if M.size else 0.0
+    asym = float(np.max(np.abs(M - M.T))) if M.size else 0.0
+    if asym > 1e-9 * scale:
+        raise ValueError(f"{name} must be symmetric, got max |{name} - {name}^T| = {asym:.3g} (max |{name}| = {scale:.3g})")
+    try:
+        np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        eig = float(np.linalg.eigvalsh(0.5 * (M + M.T)).min())
+        raise ValueError(f"{name} must be positive definite, got smallest eigenvalue {eig:.3g}") from None
+    return M
+
+
 def check_inputs(psi, qdot, theta, dt):
     """Validate and normalize the arguments of ``propagate``.
 

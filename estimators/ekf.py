@@ -103,7 +103,7 @@ import numpy as np
 from scipy.linalg import block_diag
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from estimators.base import EstimatorState, Measurement, check_inputs, _scalar
+from estimators.base import EstimatorState, Measurement, check_covariance, check_inputs, _scalar
 from estimators.exact import ExactEstimator, exact_flow, flow_coefficients, _sinc_scalar
 
 #: exp-like's encoder noise (v m/s, omega rad/s, varpi rad/s), its period jitter (s) and 1 px of feature noise.
@@ -353,12 +353,7 @@ class EKFEstimator(ExactEstimator):
             depths, depth_cov = np.asarray(z, dtype=float), self.depth_std**2 * np.eye(n)
         psi = np.concatenate([s, depths])
         check_inputs(psi, np.zeros(3), 0.0, 1.0)
-        if measurement.R is not None:
-            R = np.asarray(measurement.R, dtype=float)
-            if R.shape != (2 * n, 2 * n):
-                raise ValueError(f"R must have shape ({2 * n}, {2 * n}), got shape {R.shape}")
-        else:
-            R = self.measurement_noise(2 * n)
+        R = self.measurement_noise(2 * n) if measurement.R is None else check_covariance("R", measurement.R, 2 * n)
         cov = np.zeros((3 * n, 3 * n))
         cov[: 2 * n, : 2 * n] = R
         cov[2 * n :, 2 * n :] = depth_cov
@@ -368,10 +363,7 @@ class EKFEstimator(ExactEstimator):
         psi = np.asarray(state.psi, dtype=float)
         if state.cov is None:
             raise ValueError(f"{self.name} needs a state with a covariance: start it with reset()")
-        cov = np.asarray(state.cov, dtype=float)
-        if cov.shape != (psi.size, psi.size) or not np.isfinite(cov).all():
-            raise ValueError(f"cov must be a finite ({psi.size}, {psi.size}) matrix, got shape {cov.shape}")
-        return cov
+        return check_covariance("cov", state.cov, psi.size)
 
     # -- parametrization (module docstring) -------------------------------------------
     def _depth_coordinate(self, z) -> np.ndarray:
@@ -450,10 +442,7 @@ class EKFEstimator(ExactEstimator):
         if not np.isfinite(s[feat]).all():
             raise ValueError("s must be finite for the visible points")
         if measurement.R is not None:
-            R_full = np.asarray(measurement.R, dtype=float)
-            if R_full.shape != (2 * n, 2 * n):
-                raise ValueError(f"R must have shape ({2 * n}, {2 * n}), got shape {R_full.shape}")
-            R_feat = R_full[np.ix_(feat, feat)]
+            R_feat = check_covariance("R", measurement.R, 2 * n)[np.ix_(feat, feat)]
         else:
             R_feat = self.measurement_noise(feat.size)
         idx, values, blocks = [feat], [s[feat]], [R_feat]

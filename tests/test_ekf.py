@@ -289,3 +289,69 @@ def test_consistency_closed_loop_exp_like_reduced():
     assert lo < c["nees_mean"] < hi, (c["nees_mean"], lo, hi)
     lo, hi = c["nis_interval"]
     assert lo < c["nis_mean"] < hi, (c["nis_mean"], lo, hi)
+
+
+def _spd(P) -> bool:
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return False
+    return bool(np.array_equal(P, P.T))
+
+
+@pytest.mark.parametrize("name", FILTERS)
+def test_bad_noise_mask_and_measurement_are_named(name):
+    est = estimators.create(name, depth_guess=3.0)
+    s = np.array([0.1, -0.1, 0.05, 0.02])
+    state = est.reset(Measurement(s=s))
+    not_pd = np.diag([1e-6, 1e-6, -1e-6, 1e-6])
+    with pytest.raises(ValueError, match=r"\bR\b.*positive definite"):
+        est.update(state, Measurement(s=s, R=not_pd))
+    with pytest.raises(ValueError, match=r"\bR\b.*positive definite"):
+        est.reset(Measurement(s=s, R=not_pd))
+    asym = np.eye(4) * 1e-6
+    asym[0, 1] = 1e-7
+    with pytest.raises(ValueError, match=r"\bR\b.*symmetric"):
+        est.update(state, Measurement(s=s, R=asym))
+    with pytest.raises(ValueError, match=r"\bR\b.*shape"):
+        est.update(state, Measurement(s=s, R=np.eye(3)))
+    with pytest.raises(ValueError, match=r"\bvisible\b.*shape"):
+        est.update(state, Measurement(s=s, visible=np.array([True, False, True])))
+    with pytest.raises(ValueError, match=r"\bs\b.*finite"):
+        est.update(state, Measurement(s=np.array([0.1, np.nan, 0.05, 0.02])))
+    with pytest.raises(ValueError, match=r"\bvelocity_noise_std\b"):
+        estimators.create(name, velocity_noise_std=(0.002, -0.003, 0.003))
+    # a covariance that has lost positive definiteness or symmetry is refused, not propagated
+    for bad, what in ((state.cov - 2 * np.diag(np.diag(state.cov)), "positive definite"),
+                      (state.cov + np.triu(np.full_like(state.cov, 1e-3), 1), "symmetric")):
+        with pytest.raises(ValueError, match=rf"\bcov\b.*{what}"):
+            est.predict(state.replace(cov=bad), np.array([0.2, 0.1, 0.0]), 0.0, 0.05)
+
+
+def test_update_keeps_an_ill_conditioned_covariance_positive_definite():
+    """A wide depth prior (30 m on 3 m) against near-perfect features (R = 1e-14): the textbook
+    ``(I - KH) P`` is not positive definite in floating point here (checked below, so the case stays
+    hard); the EKF's update, filterpy's Joseph form, is."""
+    est = estimators.create("ekf", depth_guess=3.0, depth_guess_std=30.0, depth_guess_correlation=0.0)
+    s, qdot = np.array([0.1, -0.1, 0.05, 0.02]), np.array([0.3, 0.2, -0.1])
+    state = est.predict(est.reset(Measurement(s=s, R=np.eye(4) * 1e-12)), qdot, 0.1, 0.05)
+    R = np.eye(4) * 1e-14
+    P, H = state.cov, np.eye(6)[:4]
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    textbook = (np.eye(6) - K @ H) @ P
+    assert not _spd(0.5 * (textbook + textbook.T))
+    out = est.update(state, Measurement(s=s + 1e-9, R=R))
+    assert _spd(out.cov)
+    assert _spd(est.predict(out, qdot, 0.1, 0.05).cov)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", FILTERS)
+def test_covariance_stays_symmetric_positive_definite_over_a_run(name):
+    """Every covariance a filter hands the controller over exp-like (depth learnt, hand occlusion) is
+    exactly symmetric and positive definite (Cholesky)."""
+    base = depth_study.exp_like_source(max_steps=700)
+    guess = depth_study.GUESS_FACTOR * depth_study.start_depth(scenarios.from_dict(base))
+    run = depth_study.filter_run(dict(base, depth="ekf", depth_guess=guess), 0, name)
+    assert run.window is not None and run.cov.shape[0] == 700
+    assert all(_spd(P) for P in run.cov)
