@@ -355,3 +355,25 @@ def test_covariance_stays_symmetric_positive_definite_over_a_run(name):
     run = depth_study.filter_run(dict(base, depth="ekf", depth_guess=guess), 0, name)
     assert run.window is not None and run.cov.shape[0] == 700
     assert all(_spd(P) for P in run.cov)
+
+
+@pytest.mark.slow
+def test_depth_study_command_reduced(tmp_path):
+    """``visloss study depth --quick`` writes its data and figure; the EKF learns depth before the loss
+    and, starting the loss from it, the closed form does far better than from the fixed guess."""
+    import json
+
+    from experiments import cli
+
+    assert cli.main(["study", "depth", "--quick", "--out", str(tmp_path)]) == 0
+    for ext in ("json", "csv", "png", "pdf"):
+        assert (tmp_path / f"depth.{ext}").stat().st_size > 0
+    data = json.loads((tmp_path / "depth.json").read_text())
+    assert data["depth_guess_m"] == pytest.approx(1.5 * data["true_start_depth_m"])
+    assert data["ekf_depth_convergence_s"] < 250 * 0.05  # the quick study's loss starts at step 250
+    assert set(data["consistency"]) == {"ekf, depth=ekf", "ekf, depth=oracle", "ukf, depth=ekf"}
+    rows = {(r["depth"], r["estimator"]): r for r in data["rows"]}
+    assert {d for d, _ in rows} == {"oracle", "fixed", "ekf"}
+    # a depth 50 % wrong costs the closed form ~50 px; the EKF's learnt depth (within a few %) ~9 px
+    assert rows[("ekf", "exact")]["max_s_error_px"] < 0.5 * rows[("fixed", "exact")]["max_s_error_px"]
+    assert rows[("ekf", "exact")]["z_error_at_loss_m"] < 0.05 * data["true_start_depth_m"]
