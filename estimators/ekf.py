@@ -21,7 +21,8 @@ Prediction over one period, with ``qdot`` held and ``theta_k`` known (eq. (5))::
 
     z1 = z (ca + sa Y / f) + bz,   f y1 = z (ca Y - sa f) + f by,   Y1 = f y1 / z1,   X1 = X z / z1
 
-is a 3x3 block in ``(X, Y, z)`` (:meth:`EKFEstimator.state_jacobian`).
+is a 3x3 block in ``(X, Y, z)`` (:meth:`EKFEstimator.state_jacobian`), mapped
+into the filter's coordinates by the chain rule (below).
 
 Parametrization: the filter carries the depths as inverse depths,
 ``phi = [X1, Y1, ..., 1/z1, ..., 1/zn]`` (``parametrization = "inverse-depth"``,
@@ -89,10 +90,20 @@ not measure depth): ``depth_guess`` metres with ``depth_guess_std``
 (default half the guess), from which the filter learns the depth while the
 robot moves with the landmark in view.
 
-After an update a depth is kept at or above ``min_depth`` (a wrong guess and
-a large gain could otherwise put a point behind the camera). ``update``
-leaves the normalized innovation squared in ``memory["nis"]`` (with its
-degrees of freedom ``memory["nis_dof"]``) for consistency checks.
+After an update a depth is kept in ``[min_depth, max_depth]`` (a wrong guess
+and a large gain could otherwise put a point behind the camera, or, in inverse
+depth, at infinity). The update is filterpy's Joseph form, so ``P`` stays
+positive definite where the textbook ``(I - K H) P`` would not; every call
+refuses a ``cov`` or ``R`` that is not symmetric positive definite
+(:func:`estimators.base.check_covariance`). ``update`` leaves the normalized
+innovation squared in ``memory["nis"]`` (with its degrees of freedom
+``memory["nis_dof"]``) for consistency checks.
+
+Consistency (exp-like, closed loop, depth learnt from 1.5 x the true start
+depth, hand occlusion, :func:`experiments.depth.consistency`): average NEES
+over the loss 11.05 for 12 dof on seeds 0-49 (95 % interval [10.68, 13.40]),
+11.72 on seeds 100-149; average NIS 8.027 and 7.984 for 8 dof (intervals
+[7.9505, 8.0496]).
 """
 
 from __future__ import annotations

@@ -181,7 +181,7 @@ def test_depth_converges_before_the_first_loss_in_exp_like():
     log = closed_loop.run(scenarios.from_dict(dict(base, depth="ekf", depth_guess=guess)), "ekf")
     loss_start = closed_loop.loss_windows(log["visible"])[0][0]
     t_conv = depth_study.convergence_time(log)
-    assert t_conv < log["t"][loss_start]  # observed 6.5 s, the loss at 25 s
+    assert t_conv < log["t"][loss_start]  # observed 5.94 s, the loss at 25 s
     rel = np.abs(log["z_est"][loss_start] - log["z"][loss_start]) / log["z"][loss_start]
     assert rel.max() < 0.05
     assert log.aborted is None
