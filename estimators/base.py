@@ -116,6 +116,9 @@ class Estimator:
     #: True for comparison baselines that do not reconstruct the motion (e.g. ``hold-last``):
     #: the shared suite checks their interface, not their accuracy.
     baseline: ClassVar[bool] = False
+    #: True when ``_propagate`` itself guarantees a finite result with ``z > 0`` (raising
+    #: :class:`DepthCrossingError` otherwise), so :meth:`propagate` skips its second pass over the result.
+    result_checked: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -182,7 +185,8 @@ class Estimator:
                         for b in range(psi2.shape[0])
                     ]
                 )
-        check_result(out, psi2, qdot2, theta2, dt2)
+        if not self.result_checked:
+            check_result(out, psi2, qdot2, theta2, dt2)
         return out[0] if single else out
 
     def _propagate(self, psi: np.ndarray, qdot: np.ndarray, theta: np.ndarray, dt: np.ndarray) -> np.ndarray:
@@ -277,10 +281,14 @@ def check_inputs(psi, qdot, theta, dt):
     B, n = psi2.shape[0], psi2.shape[1] // 3
     if B == 0:
         raise ValueError("psi must hold at least one sample, got shape (0, 3n)")
-    if not np.isfinite(psi2).all():
-        raise _first_bad("psi", psi, ~np.isfinite(psi), "finite")
     z = psi2[:, 2 * n :]
-    if not (z > 0).all():
+    # One reduction each, no temporaries: a non-finite entry makes the sum non-finite (a finite sum
+    # that overflows only sends us to the exact check), a NaN depth makes the minimum fail the test.
+    if np.isfinite(psi2.sum()) and z.min() > 0:
+        pass
+    elif not np.isfinite(psi2).all():
+        raise _first_bad("psi", psi, ~np.isfinite(psi), "finite")
+    elif not (z > 0).all():
         b, i = np.argwhere(~(z > 0))[0]
         where = f"z[{i}]" if single else f"z[{b}, {i}]"
         raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {float(z[b, i])!r}")
@@ -370,9 +378,15 @@ def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:
     """Report a propagation that left the domain instead of returning NaN, inf or ``z <= 0``."""
     n = out.shape[1] // 3
     z = out[:, 2 * n :]
+    if np.isfinite(out.sum()) and z.min() > 0:  # the cheap test of check_inputs
+        return
     finite = np.isfinite(out)
     if finite.all() and (z > 0).all():
         return
+    if (z > 0).all() and np.isfinite(z).all():
+        b, j = (int(i) for i in np.argwhere(~finite)[0])
+        raise ValueError(f"the propagation overflowed: sample {b} gives psi[{j}] = {float(out[b, j])!r} from "
+                         f"psi[{j}] = {float(psi[b, j])!r} (inputs too large for float64)")
     bad_z = ~(z > 0) | ~finite[:, 2 * n :] | ~finite[:, : 2 * n].reshape(-1, n, 2).all(axis=2)
     samples, points = np.nonzero(bad_z)
     b, i = int(samples[0]), int(points[0])

@@ -69,7 +69,7 @@ import math
 
 import numpy as np
 
-from estimators.base import DepthCrossingError, Estimator, screen_single_sample
+from estimators.base import DepthCrossingError, Estimator, check_result, screen_single_sample
 
 _DENSE_SUBINTERVALS = 64
 
@@ -80,7 +80,12 @@ def _sinc_scalar(u: float) -> float:
 
 
 def _sinc_array(u):
-    return np.sinc(u / np.pi)
+    # sin(u)/u directly: np.sinc(u / pi) rescales twice (an ulp more error, four more passes).
+    zero = u == 0.0
+    out = np.sin(u)
+    np.divide(out, u, out=out, where=~zero)
+    out[zero] = 1.0
+    return out
 
 
 def flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, sin, cos, sinc):
@@ -112,7 +117,7 @@ def flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, sin, cos, sinc):
     return ca, sa, bz, by, A, (g_re * g_re + g_im * g_im) ** 0.5
 
 
-_CHUNK = 2048  # samples per block: keeps the temporaries of the batched map in cache
+_CHUNK = 4096  # samples per block: keeps the temporaries of the batched map in cache (2048-8192 measured alike)
 
 
 def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) -> np.ndarray:
@@ -120,65 +125,70 @@ def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) ->
 
     ``psi`` ``(B, 3n)``, ``qdot`` ``(B|1, 3)``, ``theta`` and ``dt`` ``(B|1,)``, already
     validated (finite, ``z > 0``, ``dt > 0``). Raises
-    :class:`~estimators.base.DepthCrossingError` if a depth reaches 0 within the period.
+    :class:`~estimators.base.DepthCrossingError` if a depth reaches 0 within the period, or
+    (``check_depth``) if the result is not finite with ``z > 0``.
     """
-    B = psi.shape[0]
-    coeffs = flow_coefficients(
-        qdot[:, 0], qdot[:, 1], qdot[:, 2], theta, dt, Dx, Cx, Cy, np.sin, np.cos, _sinc_array
-    )
-    ca, sa, bz, by, A, gnorm = (np.broadcast_to(c, (B,))[:, None] for c in coeffs)
-    # Depth screen (see _check_depth_within_period), rearranged as z1 > k0 + z (k1 + k2 |Y|).
-    T = np.broadcast_to(dt, (B,))[:, None]
-    absA = np.abs(A)
-    slope0 = np.abs(qdot[:, 0:1]) + np.abs(qdot[:, 1:2]) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * T)
-    k0 = np.broadcast_to(slope0 * T, (B, 1))
-    k1 = absA * T - 1.0
-    k2 = absA * T / f
+    B, n3 = psi.shape
     out = np.empty_like(psi)
-    suspect = np.zeros(B, dtype=bool)
-    # A depth that reaches 0 divides by 0 here; it is reported below, not returned.
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        _apply_map(psi, out, ca, sa, bz, by, k0, k1, k2, f, suspect if check_depth else None)
+    suspect = np.zeros(B, dtype=bool) if check_depth else None
+    bad = False
+    # Block by block, coefficients included: every temporary stays in cache.
+    for lo in range(0, B, _CHUNK):
+        blk = slice(lo, min(lo + _CHUNK, B))
+        q, th, T = (x[blk] if x.shape[0] == B else x for x in (qdot, theta, dt))
+        # A depth that reaches 0 divides by 0 here; it is reported below, not returned.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            _apply_map(psi[blk], out[blk], q, th, T, Dx, Cx, Cy, f, None if suspect is None else suspect[blk])
+        # The result check of Estimator.propagate (result_checked), on the block while it is in cache.
+        bad = bad or (check_depth and not (np.isfinite(out[blk].sum()) and out[blk, 2 * (n3 // 3) :].min() > 0))
     if check_depth and suspect.any():
         _check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, np.nonzero(suspect)[0])
+    if bad:
+        check_result(out, psi, qdot, theta, dt)
     return out
 
 
-def _apply_map(psi, out, ca, sa, bz, by, k0, k1, k2, f, suspect):
-    """The per-point part of :func:`exact_flow`, block by block; flags samples failing the depth screen."""
-    B, n3 = psi.shape
+def _apply_map(p, o, qdot, theta, dt, Dx, Cx, Cy, f, suspect):
+    """:func:`exact_flow` on one block of ``m`` samples, written into ``o``; flags in ``suspect`` the
+    samples failing the depth screen (``None``: no screen).
+
+    The block is worked on transposed, ``(3n, m)``, so that numpy's inner loops run along the ``m``
+    samples (with the ``n = 9`` points as the inner axis, per-row overhead dominated); one transposed
+    copy in and one out cost less than gathering ``X``, ``Y`` and ``z`` apart.
+    """
+    m, n3 = p.shape
     n = n3 // 3
-    for lo in range(0, B, _CHUNK):
-        hi = min(lo + _CHUNK, B)
-        blk = slice(lo, hi)
-        p = psi[blk]
-        m = hi - lo
-        XY = p[:, : 2 * n].reshape(m, n, 2).transpose(2, 0, 1).copy()  # contiguous X and Y
-        X, Y, z = XY[0], XY[1], p[:, 2 * n :]
-        # z1 = z (ca + sa Y / f) + bz
-        z1 = Y * (sa[blk] / f)
-        z1 += ca[blk]
-        z1 *= z
-        z1 += bz[blk]
-        if suspect is not None:
-            r = np.abs(Y)
-            r *= k2[blk]
-            r += k1[blk]
-            r *= z
-            r += k0[blk]
-            suspect[blk] = (z1 <= r).any(axis=1)
-        # Y1 = f y1 / z1 with f y1 = z (ca Y - sa f) + f by
-        Y *= ca[blk]
-        Y -= sa[blk] * f
-        Y *= z
-        Y += f * by[blk]
-        Y /= z1
-        # X z is invariant over the period (x_c is constant).
-        X *= z
-        X /= z1
-        o = out[blk]
-        o[:, : 2 * n].reshape(m, n, 2)[...] = XY.transpose(1, 2, 0)
-        o[:, 2 * n :] = z1
+    ca, sa, bz, by, A, gnorm = flow_coefficients(
+        qdot[:, 0], qdot[:, 1], qdot[:, 2], theta, dt, Dx, Cx, Cy, np.sin, np.cos, _sinc_array
+    )
+    pT = p.T.copy()
+    X, Y, z = pT[0 : 2 * n : 2], pT[1 : 2 * n : 2], pT[2 * n :]
+    # z1 = z (ca + sa Y / f) + bz
+    z1 = Y * (sa / f)
+    z1 += ca
+    z1 *= z
+    z1 += bz
+    if suspect is not None:
+        # Depth screen (see _check_depth_within_period), rearranged as z1 > k0 + z (k1 + k2 |Y|).
+        absA = np.abs(A)
+        k0 = (np.abs(qdot[:, 0]) + np.abs(qdot[:, 1]) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)) * dt
+        r = np.abs(Y)
+        r *= absA * dt / f
+        r += absA * dt - 1.0
+        r *= z
+        r += k0
+        suspect[...] = (z1 <= r).any(axis=0)
+    # Y1 = f y1 / z1 with f y1 = z (ca Y - sa f) + f by
+    Y *= ca
+    Y -= sa * f
+    Y *= z
+    Y += f * by
+    Y /= z1
+    # X z is invariant over the period (x_c is constant).
+    X *= z
+    X /= z1
+    z[...] = z1
+    o[...] = pT.T
 
 
 def exact_flow_single(psi: list, qdot, theta: float, dt: float, Dx, Cx, Cy, f) -> list | None:
@@ -209,7 +219,7 @@ def exact_flow_single(psi: list, qdot, theta: float, dt: float, Dx, Cx, Cy, f) -
     out[0 : 2 * n : 2] = X1s
     out[1 : 2 * n : 2] = Y1s
     out[2 * n :] = z1s
-    return out
+    return out if math.isfinite(sum(out)) else None  # an overflow: the array path reports it
 
 
 def _check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, rows):
@@ -263,6 +273,7 @@ class ExactEstimator(Estimator):
     batched = True
     differentiable = False
     provides_covariance = False
+    result_checked = True  # exact_flow checks each block's result while it is in cache
 
     def propagate(self, psi, qdot, theta, dt):
         # One sample on Python floats: ~5x less overhead than the array path at n = 9.

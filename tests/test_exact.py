@@ -208,3 +208,14 @@ def test_single_sample_path_equals_batched_path_across_chunks(rng):
         # same formulas, math vs numpy: a few ulps
         np.testing.assert_allclose(out[b], one, rtol=1e-14, atol=1e-15, err_msg=f"sample {b}")
     assert rel_err(out[2048], robot.geometric_flow(psi[2048], qdot[2048], theta[2048], dt[2048])) <= EXACT_TOL
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_overflow_is_an_error_not_an_inf(batched):
+    """A finite input whose result overflows float64 (X = 1e308 while the point approaches) raises,
+    naming the entry, on both the one-sample and the block path (which check their own result)."""
+    est = estimators.create("exact")
+    psi, qdot = np.array([1e308, 0.1, 2.0]), np.array([0.3, 0.5, 0.2])
+    args = (psi[None], qdot[None], np.array([0.1]), np.array([0.05])) if batched else (psi, qdot, 0.1, 0.05)
+    with pytest.raises(ValueError, match=r"overflowed.*psi\[0\]"):
+        est.propagate(*args)
