@@ -32,7 +32,7 @@ the default; ``"depth"`` keeps ``z``). The flow is nearly affine in ``1/z``
 misreads the features' motion much less: from a 50 % wrong guess, the first
 updates in ``z`` overshoot (exp-like, seed 19: +65 % to -40 % in a second, the
 covariance collapsing on the wrong depth, NEES 190 over the loss), in ``1/z``
-they do not (NEES 7.7). The state exposed through the interface stays
+they do not (NEES 10.2). The state exposed through the interface stays
 ``(psi, cov)`` in ``z``: each call maps ``phi = T(psi)`` and
 ``P_phi = D P D'`` with ``D = dT/dpsi = diag(1, ..., -1/z^2)`` at the same
 point, and back, a lossless round trip; ``F``, ``Q`` and measured depths

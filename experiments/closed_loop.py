@@ -93,6 +93,7 @@ def _json_default(obj):
 def filter_options(scenario: Scenario) -> dict:
     """Noise options for a filter (``ekf``/``ukf``) from the scenario's sensors (the depth filter's tuning)."""
     return {"velocity_noise_std": tuple(scenario.encoders.velocity_noise_std),
+            "delay_fraction": scenario.encoders.delay_fraction,
             "period_jitter_std": scenario.sample_period_jitter,
             # a noise-free camera still needs R > 0: 0.1 px
             "feature_noise_px": scenario.camera.feature_noise_px or 0.1,

@@ -36,8 +36,14 @@ from robot.landmark import camera_coordinates
 DEPTH_OPTIONS = ("oracle", "fixed", "ekf")
 #: The wrong start guess of the study: the true mean depth at the start times this.
 GUESS_FACTOR = 1.5
-#: (filter, depth option) pairs whose NEES/NIS the study measures: the filter learning depth, given it, and the UKF.
-CONSISTENCY_CASES = (("ekf", "ekf"), ("ekf", "oracle"), ("ukf", "ekf"))
+#: (label, filter, depth option, filter options) whose NEES/NIS the study measures: the filter learning depth,
+#: given it, the UKF, and the EKF carrying z instead of 1/z (the parametrization it replaced).
+CONSISTENCY_CASES = (
+    ("ekf, depth=ekf", "ekf", "ekf", {}),
+    ("ekf, depth=oracle", "ekf", "oracle", {}),
+    ("ukf, depth=ekf", "ukf", "ekf", {}),
+    ("ekf in z, depth=ekf", "ekf", "ekf", {"parametrization": "depth"}),
+)
 #: Tolerance of "converged": every point's depth within 5 % of the truth.
 CONVERGED = 0.05
 
@@ -106,6 +112,7 @@ def filter_run(data: dict, seed: int, estimator: str = "ekf", **options) -> Filt
     model, f_model = sc.model_geometry()
     if sc.depth == "ekf":
         options.setdefault("depth_guess", sc.depth_guess)
+    options = {**closed_loop.filter_options(sc), **options}  # tuned to the scenario's sensors, as in a run
     rec = RecordingFilter(_estimators.create(estimator, geometry=model, f=f_model, **options))
     log = closed_loop.run(sc, rec, seed=seed)
     log.estimator = estimator
@@ -226,8 +233,8 @@ def depth_study(out: Path, quick: bool = False) -> dict:
     # The EKF's own covariance: one recorded run per depth option (3-sigma bands), then the Monte Carlo.
     bands = {d: filter_run(dict(base, depth=d, depth_guess=guess), sc0.seed, "ekf") for d in ("oracle", "ekf")}
     seeds = range(4) if quick else range(50)
-    cons = {f"{est}, depth={d}": consistency(dict(base, depth=d, depth_guess=guess), seeds, est)
-            for est, d in CONSISTENCY_CASES}
+    cons = {label: consistency(dict(base, depth=d, depth_guess=guess), seeds, est, **opts)
+            for label, est, d, opts in CONSISTENCY_CASES}
     data = {"guess_factor": GUESS_FACTOR, "depth_guess_m": guess, "true_start_depth_m": start_depth(sc0),
             "quick": quick, "rows": rows, "consistency": cons,
             "ekf_depth_convergence_s": convergence_time(bands["ekf"].log), "elapsed_s": time.perf_counter() - t0}

@@ -371,7 +371,7 @@ def test_depth_study_command_reduced(tmp_path):
     data = json.loads((tmp_path / "depth.json").read_text())
     assert data["depth_guess_m"] == pytest.approx(1.5 * data["true_start_depth_m"])
     assert data["ekf_depth_convergence_s"] < 250 * 0.05  # the quick study's loss starts at step 250
-    assert set(data["consistency"]) == {"ekf, depth=ekf", "ekf, depth=oracle", "ukf, depth=ekf"}
+    assert set(data["consistency"]) == {"ekf, depth=ekf", "ekf, depth=oracle", "ukf, depth=ekf", "ekf in z, depth=ekf"}
     rows = {(r["depth"], r["estimator"]): r for r in data["rows"]}
     assert {d for d, _ in rows} == {"oracle", "fixed", "ekf"}
     # a depth 50 % wrong costs the closed form ~50 px; the EKF's learnt depth (within a few %) ~9 px
