@@ -70,8 +70,9 @@ by ``update``, cleared by ``predict``), a relative random walk of the depths
 
 for a filter that still gains spurious information on the weakly observable
 depth. It was needed in ``z`` (``parametrization = "depth"``: NEES over the
-loss 28.7 without, 14.1 with ``r = 3e-4``, above the 95 % interval
-[10.68, 13.40] for seeds 0-49); in inverse depth it is not (the NEES is in
+loss 31.4 without, ``visloss study depth``; 14.1 with ``r = 3e-4``, measured
+with an earlier delay term; both above the 95 % interval [10.68, 13.40] for
+seeds 0-49); in inverse depth it is not (the NEES is in
 its interval without it, and ``r = 3e-4`` makes the filter conservative,
 NEES 8.6). Never added during a loss (nothing learns the depth then), nor
 when the depths are given.
