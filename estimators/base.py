@@ -284,7 +284,9 @@ def check_inputs(psi, qdot, theta, dt):
     z = psi2[:, 2 * n :]
     # One reduction each, no temporaries: a non-finite entry makes the sum non-finite (a finite sum
     # that overflows only sends us to the exact check), a NaN depth makes the minimum fail the test.
-    if np.isfinite(psi2.sum()) and z.min() > 0:
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflowing or inf - inf sum only means "look closer"
+        cheap_ok = np.isfinite(psi2.sum()) and z.min() > 0
+    if cheap_ok:
         pass
     elif not np.isfinite(psi2).all():
         raise _first_bad("psi", psi, ~np.isfinite(psi), "finite")
@@ -378,8 +380,9 @@ def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:
     """Report a propagation that left the domain instead of returning NaN, inf or ``z <= 0``."""
     n = out.shape[1] // 3
     z = out[:, 2 * n :]
-    if np.isfinite(out.sum()) and z.min() > 0:  # the cheap test of check_inputs
-        return
+    with np.errstate(over="ignore", invalid="ignore"):  # the cheap test of check_inputs
+        if np.isfinite(out.sum()) and z.min() > 0:
+            return
     finite = np.isfinite(out)
     if finite.all() and (z > 0).all():
         return

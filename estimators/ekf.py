@@ -26,17 +26,22 @@ into the filter's coordinates by the chain rule (below).
 
 Parametrization: the filter carries the depths as inverse depths,
 ``phi = [X1, Y1, ..., 1/z1, ..., 1/zn]`` (``parametrization = "inverse-depth"``,
-the default; ``"depth"`` keeps ``z``). The flow is nearly affine in ``1/z``
+the default; ``"depth"`` keeps ``z``). The linearized prediction of ``P`` is
+the same in either coordinate (chain rule; a test checks it); what differs is
+the update, which adds its correction ``K y`` linearly in the filter's
+coordinates and then linearizes again at the corrected mean. The features'
+motion over a period is nearly affine in ``1/z``
 (``X1 = X / (ca + sa Y / f + bz / z)``: the translation enters through
-``bz / z``) and far from affine in ``z``, so linearizing at a wrong depth
-misreads the features' motion much less: from a 50 % wrong guess, the first
-updates in ``z`` overshoot (exp-like, seed 19: +65 % to -40 % in a second, the
-covariance collapsing on the wrong depth, NEES 190 over the loss), in ``1/z``
-they do not (NEES 10.2). The state exposed through the interface stays
-``(psi, cov)`` in ``z``: each call maps ``phi = T(psi)`` and
-``P_phi = D P D'`` with ``D = dT/dpsi = diag(1, ..., -1/z^2)`` at the same
-point, and back, a lossless round trip; ``F``, ``Q`` and measured depths
-are mapped by the chain rule.
+``bz / z``) and far from affine in ``z``, so a linear correction in ``1/z``
+lands near the depth the features imply, while one in ``z`` overshoots: from
+a 50 % wrong guess, the first updates in ``z`` swing the depth from +65 % to
+-40 % within a second (exp-like, seed 19), the covariance collapsing on the
+wrong depth (NEES 190 over the loss); in ``1/z`` they do not (NEES 10.2).
+The state exposed through the interface stays ``(psi, cov)`` in ``z``: each
+call maps ``phi = T(psi)`` and ``P_phi = D P D'`` with
+``D = dT/dpsi = diag(1, ..., -1/z^2)`` at the same point, and back (exact
+for ``P``, to an ulp for the mean); ``F``, ``Q`` and measured depths are
+mapped by the chain rule.
 
 Process noise: the robot knows ``qdot`` through its encoders and the period
 only nominally, so
@@ -93,10 +98,15 @@ robot moves with the landmark in view.
 
 After an update a depth is kept in ``[min_depth, max_depth]`` (a wrong guess
 and a large gain could otherwise put a point behind the camera, or, in inverse
-depth, at infinity). The update is filterpy's Joseph form, so ``P`` stays
-positive definite where the textbook ``(I - K H) P`` would not; every call
-refuses a ``cov`` or ``R`` that is not symmetric positive definite
-(:func:`estimators.base.check_covariance`). ``update`` leaves the normalized
+depth, beyond infinity: an update that drives ``1/z`` to 0 or below leaves the
+point at ``max_depth``, with the large ``z`` variance ``z^4 var(1/z)``). The
+EKF's update is filterpy's Joseph form, so ``P`` stays positive definite where
+the textbook ``(I - K H) P`` would not; filterpy's UKF update is
+``P - K S K'``, which can lose it against near-perfect measurements (given
+depths with ``depth_std`` of 1e-7 m or less). Every call refuses a ``cov`` or
+``R`` that is not symmetric positive definite
+(:func:`estimators.base.check_covariance`), so such a loss stops there with a
+clear error instead of propagating. ``update`` leaves the normalized
 innovation squared in ``memory["nis"]`` (with its degrees of freedom
 ``memory["nis_dof"]``) for consistency checks.
 
@@ -320,13 +330,14 @@ class EKFEstimator(ExactEstimator):
         by ``j^2``, ``2 sigma_q^2 / j^2``, which is removed (not below 0). Zero without a history.
         """
         a = self.delay_fraction
-        if a == 0 or len(history) == 0:
+        history = np.asarray(history, dtype=float).reshape(-1, 3) if len(history) else np.zeros((0, 3))
+        if a == 0 or history.shape[0] == 0:
             return np.zeros(3)
-        j = len(history)
-        slope = (np.asarray(qdot, dtype=float) - np.asarray(history[0], dtype=float)) / j
+        j = history.shape[0]
+        slope = (np.asarray(qdot, dtype=float) - history[0]) / j
         return np.maximum((a * slope) ** 2 - 2.0 * (a * self.velocity_noise_std / j) ** 2, 0.0)
 
-    def process_noise(self, psi, qdot, theta, dt, qdot_history=(), seen: bool = False) -> np.ndarray:
+    def process_noise(self, psi, qdot, theta, dt, *, qdot_history=(), seen: bool = False) -> np.ndarray:
         """``Q = G (Sigma_q + Sigma_m + Sigma_d) G' + sigma_T^2 g_T g_T'`` (module docstring).
 
         ``Sigma_d`` (:meth:`delay_variance`) from the previous measured velocities ``qdot_history``
@@ -421,7 +432,7 @@ class EKFEstimator(ExactEstimator):
         cov = self._checked_cov(state)
         psi1 = self.propagate(psi, qdot, theta, dt)
         d1 = self._depth_scale(psi1)
-        Q = self.process_noise(psi, qdot, theta, dt, state.memory.get("qdot_history", ()),
+        Q = self.process_noise(psi, qdot, theta, dt, qdot_history=state.memory.get("qdot_history", ()),
                                seen=bool(state.memory.get("seen", False)))
         phi, P = self._to_filter(psi, cov)
         return psi, phi, P, psi1, Q * np.outer(d1, d1)

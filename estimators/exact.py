@@ -81,11 +81,13 @@ def _sinc_scalar(u: float) -> float:
 
 def _sinc_array(u):
     # sin(u)/u directly: np.sinc(u / pi) rescales twice (an ulp more error, four more passes).
-    zero = u == 0.0
-    out = np.sin(u)
-    np.divide(out, u, out=out, where=~zero)
+    u = np.asarray(u, dtype=float)
+    flat = u.reshape(-1)
+    zero = flat == 0.0
+    out = np.sin(flat)
+    np.divide(out, flat, out=out, where=~zero)
     out[zero] = 1.0
-    return out
+    return out.reshape(u.shape)
 
 
 def flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, sin, cos, sinc):

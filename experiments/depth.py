@@ -37,7 +37,7 @@ DEPTH_OPTIONS = ("oracle", "fixed", "ekf")
 #: The wrong start guess of the study: the true mean depth at the start times this.
 GUESS_FACTOR = 1.5
 #: (label, filter, depth option, filter options) whose NEES/NIS the study measures: the filter learning depth,
-#: given it, the UKF, and the EKF carrying z instead of 1/z (the parametrization it replaced).
+#: given it, the UKF, and the same EKF carrying z instead of 1/z, all else equal.
 CONSISTENCY_CASES = (
     ("ekf, depth=ekf", "ekf", "ekf", {}),
     ("ekf, depth=oracle", "ekf", "oracle", {}),

@@ -219,7 +219,7 @@ def test_prediction_covariance_is_the_same_in_either_parametrization(rng):
         a, b = inv.predict(state, qdot, theta, dt), direct.predict(state, qdot, theta, dt)
         np.testing.assert_allclose(a.psi, b.psi, rtol=1e-12)
         F = direct.state_jacobian(psi, qdot, theta, dt)
-        want = F @ cov @ F.T + direct.process_noise(psi, qdot, theta, dt, (qdot - 0.01,))
+        want = F @ cov @ F.T + direct.process_noise(psi, qdot, theta, dt, qdot_history=(qdot - 0.01,))
         np.testing.assert_allclose(b.cov, want, rtol=1e-10, atol=1e-18)
         np.testing.assert_allclose(a.cov, want, rtol=1e-8, atol=1e-16)
 

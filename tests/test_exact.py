@@ -219,3 +219,18 @@ def test_overflow_is_an_error_not_an_inf(batched):
     args = (psi[None], qdot[None], np.array([0.1]), np.array([0.05])) if batched else (psi, qdot, 0.1, 0.05)
     with pytest.raises(ValueError, match=r"overflowed.*psi\[0\]"):
         est.propagate(*args)
+
+
+def test_input_check_is_exact_where_its_one_pass_test_is_not():
+    """The one-pass input test (a sum, a minimum) only sends edge cases to the exact check: huge but
+    finite entries pass, +inf with -inf is still named, and neither warns."""
+    import warnings
+
+    from estimators.base import check_inputs
+
+    psi = np.array([1.5e308, 1.5e308, 2.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_array_equal(check_inputs(psi, np.zeros(3), 0.0, 0.05)[0][0], psi)
+        with pytest.raises(ValueError, match=r"\bpsi\b.*finite"):
+            check_inputs(np.array([np.inf, -np.inf, 2.0]), np.zeros(3), 0.0, 0.05)
