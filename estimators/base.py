@@ -267,6 +267,18 @@ def check_covariance(name: str, M, size: int) -> np.ndarray:
     return M
 
 
+def in_domain(psi: np.ndarray) -> bool:
+    """Whether every sample of ``psi`` ``(B, 3n)`` is finite with every depth ``> 0``.
+
+    One reduction each and no temporaries: a non-finite entry makes the sum non-finite and a NaN
+    depth fails the minimum. A finite sum that overflows (or ``inf - inf``) only answers ``False``,
+    so a caller's exact check, which names the entry, decides.
+    """
+    n = psi.shape[1] // 3
+    with np.errstate(over="ignore", invalid="ignore"):
+        return bool(np.isfinite(psi.sum()) and psi[:, 2 * n :].min() > 0)
+
+
 def check_inputs(psi, qdot, theta, dt):
     """Validate and normalize the arguments of ``propagate``.
 
@@ -282,18 +294,13 @@ def check_inputs(psi, qdot, theta, dt):
     if B == 0:
         raise ValueError("psi must hold at least one sample, got shape (0, 3n)")
     z = psi2[:, 2 * n :]
-    # One reduction each, no temporaries: a non-finite entry makes the sum non-finite (a finite sum
-    # that overflows only sends us to the exact check), a NaN depth makes the minimum fail the test.
-    with np.errstate(over="ignore", invalid="ignore"):  # an overflowing or inf - inf sum only means "look closer"
-        cheap_ok = np.isfinite(psi2.sum()) and z.min() > 0
-    if cheap_ok:
-        pass
-    elif not np.isfinite(psi2).all():
-        raise _first_bad("psi", psi, ~np.isfinite(psi), "finite")
-    elif not (z > 0).all():
-        b, i = np.argwhere(~(z > 0))[0]
-        where = f"z[{i}]" if single else f"z[{b}, {i}]"
-        raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {float(z[b, i])!r}")
+    if not in_domain(psi2):  # then the exact checks, which name the entry
+        if not np.isfinite(psi2).all():
+            raise _first_bad("psi", psi, ~np.isfinite(psi), "finite")
+        if not (z > 0).all():
+            b, i = np.argwhere(~(z > 0))[0]
+            where = f"z[{i}]" if single else f"z[{b}, {i}]"
+            raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {float(z[b, i])!r}")
 
     qdot = np.asarray(qdot, dtype=float)
     if qdot.shape == (3,):
@@ -378,13 +385,12 @@ def raise_if_depth_crossing(psi, qdot, theta, dt, geometry: RobotGeometry, f: fl
 
 def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:
     """Report a propagation that left the domain instead of returning NaN, inf or ``z <= 0``."""
+    if in_domain(out):
+        return
     n = out.shape[1] // 3
     z = out[:, 2 * n :]
-    with np.errstate(over="ignore", invalid="ignore"):  # the cheap test of check_inputs
-        if np.isfinite(out.sum()) and z.min() > 0:
-            return
     finite = np.isfinite(out)
-    if finite.all() and (z > 0).all():
+    if finite.all() and (z > 0).all():  # only the one-pass test's sum overflowed
         return
     if (z > 0).all() and np.isfinite(z).all():
         b, j = (int(i) for i in np.argwhere(~finite)[0])

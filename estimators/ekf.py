@@ -160,15 +160,10 @@ def _positive(name: str, value, allow_zero: bool = False) -> float:
 
 
 class _ExactFlowEKF(ExtendedKalmanFilter):
-    """filterpy's EKF whose mean prediction is the exact flow (``u = (qdot, theta, dt)``)."""
-
-    def __init__(self, dim_x: int, dim_z: int, flow):
-        super().__init__(dim_x, dim_z)
-        self._flow = flow
+    """filterpy's EKF whose predicted mean ``u`` is given: the exact flow's, computed once beside ``F`` and ``Q``."""
 
     def predict_x(self, u=0):
-        qdot, theta, dt = u
-        self.x = self._flow(self.x[:, 0], qdot, theta, dt).reshape(-1, 1)
+        self.x = np.asarray(u, dtype=float).reshape(-1, 1)
 
 
 class _ExactFlowUKF(UnscentedKalmanFilter):
@@ -440,15 +435,15 @@ class EKFEstimator(ExactEstimator):
     def predict(self, state: EstimatorState, qdot, theta, dt) -> EstimatorState:
         """Filterpy's predict: mean by the exact flow, ``P = F P F' + Q`` (in the filter's coordinates)."""
         psi, phi, P, psi1, Q = self._filter_prior(state, qdot, theta, dt)
-        kf = _ExactFlowEKF(psi.size, 1, self._filter_flow)
+        kf = _ExactFlowEKF(psi.size, 1)
         kf.x = phi.reshape(-1, 1)
         kf.P = P
         # chain rule: F_phi = D(psi1) F D(psi)^-1; filterpy uses F as set before predict()
         kf.F = self._depth_scale(psi1)[:, None] * self.state_jacobian(psi, qdot, theta, dt) / self._depth_scale(psi)
         kf.Q = Q
-        kf.predict(u=(qdot, theta, dt))
-        psi_out, cov_out = self._from_filter(kf.x[:, 0], kf.P)
-        return state.replace(psi=psi_out, cov=cov_out, memory=_remember(state, qdot))
+        kf.predict(u=self._to_filter(psi1))
+        _, cov_out = self._from_filter(kf.x[:, 0], kf.P)
+        return state.replace(psi=psi1, cov=cov_out, memory=_remember(state, qdot))
 
     def _measurement(self, state: EstimatorState, measurement: Measurement):
         """Indices of ``phi`` measured, the measured values and their noise covariance, in the filter's
@@ -482,14 +477,21 @@ class EKFEstimator(ExactEstimator):
             blocks.append(np.diag((self._depth_derivative(zm[seen]) * self.depth_std) ** 2))
         return np.concatenate(idx), np.concatenate(values), block_diag(*blocks)
 
-    def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
-        """Filterpy's update with the visible points' features (and depths, if given); none visible: unchanged."""
+    def _update_inputs(self, state: EstimatorState, measurement: Measurement):
+        """What both filters' updates start from, in the filter's coordinates: ``(idx, values, R, phi, P)``
+        of :meth:`_measurement` and the state, or ``None`` when no point is visible."""
         cov = self._checked_cov(state)
         meas = self._measurement(state, measurement)
         if meas is None:
+            return None
+        return (*meas, *self._to_filter(np.asarray(state.psi, dtype=float), cov))
+
+    def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
+        """Filterpy's update with the visible points' features (and depths, if given); none visible: unchanged."""
+        inputs = self._update_inputs(state, measurement)
+        if inputs is None:
             return state
-        idx, values, R = meas
-        phi, P = self._to_filter(np.asarray(state.psi, dtype=float), cov)
+        idx, values, R, phi, P = inputs
         H = np.zeros((idx.size, phi.size))
         H[np.arange(idx.size), idx] = 1.0
         kf = ExtendedKalmanFilter(phi.size, idx.size)
@@ -549,12 +551,10 @@ class UKFEstimator(EKFEstimator):
 
     def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
         """Filterpy's UKF update with the visible points (linear ``h``: the selection of their entries)."""
-        cov = self._checked_cov(state)
-        meas = self._measurement(state, measurement)
-        if meas is None:
+        inputs = self._update_inputs(state, measurement)
+        if inputs is None:
             return state
-        idx, values, R = meas
-        phi, P = self._to_filter(np.asarray(state.psi, dtype=float), cov)
+        idx, values, R, phi, P = inputs
         ukf = self._ukf(phi.size, idx.size, hx=lambda x: x[idx])
         ukf.x, ukf.P = phi, P
         ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)  # what predict() leaves for update()

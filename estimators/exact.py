@@ -69,7 +69,7 @@ import math
 
 import numpy as np
 
-from estimators.base import DepthCrossingError, Estimator, check_result, screen_single_sample
+from estimators.base import DepthCrossingError, Estimator, check_result, in_domain, screen_single_sample
 
 _DENSE_SUBINTERVALS = 64
 
@@ -142,7 +142,7 @@ def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) ->
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             _apply_map(psi[blk], out[blk], q, th, T, Dx, Cx, Cy, f, None if suspect is None else suspect[blk])
         # The result check of Estimator.propagate (result_checked), on the block while it is in cache.
-        bad = bad or (check_depth and not (np.isfinite(out[blk].sum()) and out[blk, 2 * (n3 // 3) :].min() > 0))
+        bad = bad or (check_depth and not in_domain(out[blk]))
     if check_depth and suspect.any():
         _check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, np.nonzero(suspect)[0])
     if bad:
