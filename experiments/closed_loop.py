@@ -102,10 +102,21 @@ def filter_options(scenario: Scenario) -> dict:
 
 def depth_filter(scenario: Scenario):
     """The companion EKF of ``depth = "ekf"``: the robot's model, the scenario's sensors, ``depth_guess``."""
-    from estimators.ekf import EKFEstimator
+    return create_estimator(scenario, "ekf")
 
-    model, f_model = scenario.model_geometry()
-    return EKFEstimator(model, f=f_model, depth_guess=scenario.depth_guess, **filter_options(scenario))
+
+def create_estimator(scenario: Scenario, name: str, **options):
+    """The estimator ``name`` as a run of ``scenario`` uses it: the robot's model geometry; a filter tuned to
+    the scenario's sensors and, if it learns depth under ``depth = "ekf"``, started from ``depth_guess``.
+    ``options`` override any of these."""
+    cls = _estimators.get(name)
+    model, f_model = scenario.model_geometry()  # what the robot believes (calibration errors)
+    defaults = {"geometry": model, "f": f_model}
+    if cls.provides_covariance:
+        defaults.update(filter_options(scenario))
+    if scenario.depth == "ekf" and getattr(cls, "learns_depth", False):
+        defaults["depth_guess"] = scenario.depth_guess
+    return _estimators.create(name, **{**defaults, **options})
 
 
 def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress: bool = False) -> RunLog:
@@ -114,17 +125,8 @@ def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress
     rng = np.random.default_rng(seed)
     geometry, T = scenario.geometry, scenario.sample_period
     model, f_model = scenario.model_geometry()  # what the robot believes (calibration errors)
-    learns = scenario.depth == "ekf" and isinstance(estimator, str) and getattr(_estimators.get(estimator), "learns_depth", False)
-    if isinstance(estimator, str):
-        options = {"geometry": model, "f": f_model}
-        if _estimators.get(estimator).provides_covariance:
-            options.update(filter_options(scenario))  # a filter is tuned to the scenario's sensors
-        if learns:
-            options["depth_guess"] = scenario.depth_guess
-        est = _estimators.create(estimator, **options)
-    else:
-        est = estimator
-        learns = scenario.depth == "ekf" and getattr(est, "learns_depth", False)
+    est = create_estimator(scenario, estimator) if isinstance(estimator, str) else estimator
+    learns = scenario.depth == "ekf" and getattr(est, "learns_depth", False)
     companion = depth_filter(scenario) if scenario.depth == "ekf" and not learns else None
     companion_state = None
     label = estimator if isinstance(estimator, str) else (type(est).name or type(est).__name__)

@@ -109,11 +109,7 @@ class FilterRun:
 def filter_run(data: dict, seed: int, estimator: str = "ekf", **options) -> FilterRun:
     """Closed-loop run of ``data`` (a scenario dict) with a filter wrapped in :class:`RecordingFilter`."""
     sc = scenarios.from_dict(data)
-    model, f_model = sc.model_geometry()
-    if sc.depth == "ekf":
-        options.setdefault("depth_guess", sc.depth_guess)
-    options = {**closed_loop.filter_options(sc), **options}  # tuned to the scenario's sensors, as in a run
-    rec = RecordingFilter(_estimators.create(estimator, geometry=model, f=f_model, **options))
+    rec = RecordingFilter(closed_loop.create_estimator(sc, estimator, **options))
     log = closed_loop.run(sc, rec, seed=seed)
     log.estimator = estimator
     steps = log.steps
