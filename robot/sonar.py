@@ -62,7 +62,7 @@ class SonarRing:
         for ob in world.obstacles:
             # No echo from an obstacle wholly beyond the range: skip the cone geometry.
             q = ob.closest_point(np.array([x, y]))
-            if math.hypot(q[0] - x, q[1] - y) - robot_radius > self.max_range:
+            if math.dist(q, (x, y)) - robot_radius > self.max_range:
                 continue
             ranges = np.minimum(ranges, cone_range(ob, origins, axes, self.beam_half_angle))
         ranges[ranges > self.max_range] = np.inf
@@ -82,7 +82,7 @@ class SonarRing:
         pts = np.column_stack([reach * np.cos(b), reach * np.sin(b)])  # robot frame, origin at M
         if len(near) >= 2:
             centred = pts - pts.mean(axis=0)
-            direction = np.linalg.svd(centred, full_matrices=False)[2][0]
+            direction = np.linalg.svd(centred)[2][0]  # rows of V^T: the principal direction first
             normal = np.array([-direction[1], direction[0]])
             if normal @ (-pts.mean(axis=0)) < 0:  # point from the obstacle towards the robot
                 normal = -normal

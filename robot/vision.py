@@ -73,15 +73,15 @@ class CameraSensor:
                 step: int, rng: np.random.Generator, hidden: bool = False) -> Observation:
         """What the camera delivers at ``step``; ``hidden`` hides the whole landmark (e.g. a hand over it)."""
         f = self.camera.f
-        cam = camera_coordinates(landmark.points, np.asarray(pose, float), theta, geometry)
+        cam = camera_coordinates(landmark.points, pose, theta, geometry)  # pose checked and made float there
         z = cam[:, 2]
         s_true = np.full(2 * landmark.n, np.nan)  # no projection for a point at or behind the camera
         front = z > 0
         s_true[0::2][front], s_true[1::2][front] = f * cam[front, 0] / z[front], f * cam[front, 1] / z[front]
         failure = any(fl.covers(step) for fl in self.failures)
         hidden = bool(hidden)
-        frame = camera_frame(np.asarray(pose, float), theta, geometry)
-        visible = front & self.camera.in_image(np.nan_to_num(s_true, nan=1e9))
+        frame = camera_frame(pose, theta, geometry)
+        visible = front & self.camera.in_image(np.nan_to_num(s_true))  # nan only where not in front
         for ob in world.obstacles:
             visible &= ~segment_blocked(ob, frame[0], landmark.points)
         if failure or hidden:
@@ -96,10 +96,10 @@ class CameraSensor:
         """``d_occ`` in pixels (module docstring); 0 if no feature is visible."""
         if not visible.any():
             return 0.0
-        cols = self.camera.to_pixels(np.nan_to_num(s_true, nan=0.0))[:, 0][visible]
+        cols = self.camera.to_pixels(np.nan_to_num(s_true))[:, 0][visible]  # nan only where not visible
         lo, hi = float(cols.min()), float(cols.max())
         lowest = min(geometry.camera_height, float(landmark.points[:, 2].min()))
-        depth = float(np.mean(z[z > 0])) if (z > 0).any() else math.inf
+        depth = float(np.mean(z[z > 0]))  # a visible feature is in front: z > 0 somewhere
         best = math.inf
         for ob in world.obstacles:
             if ob.height < lowest:
