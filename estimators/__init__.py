@@ -8,12 +8,15 @@ See :mod:`estimators.base` for the interface and how to add an estimator.
 """
 
 from estimators.base import DepthCrossingError, Estimator, EstimatorState, Measurement
-from estimators.registry import ENTRY_POINT_GROUP, PluginWarning, create, get, names, register, reload_plugins, unregister
+from estimators.registry import (
+    ENTRY_POINT_GROUP, EstimatorSpec, PluginWarning, create, get, names, register, reload_plugins, spec, unregister,
+)
 
 __all__ = [
     "ENTRY_POINT_GROUP",
     "DepthCrossingError",
     "Estimator",
+    "EstimatorSpec",
     "EstimatorState",
     "Measurement",
     "PluginWarning",
@@ -22,5 +25,6 @@ __all__ = [
     "names",
     "register",
     "reload_plugins",
+    "spec",
     "unregister",
 ]

@@ -43,25 +43,17 @@ To implement a new estimator
 from __future__ import annotations
 
 import dataclasses
-import math
+import functools
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
+from estimators._checks import (  # noqa: F401  (re-exported: the checks an implementation may call)
+    DepthCrossingError, check_covariance, check_inputs, check_result, in_domain, raise_if_depth_crossing, row,
+    scalar, screen_single_sample,
+)
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
-
-
-class DepthCrossingError(ValueError):
-    """A point's depth reached 0 inside the period: it passed through the camera's plane.
-
-    ``samples`` and ``points`` give the batch and point indices concerned.
-    """
-
-    def __init__(self, message: str, samples, points):
-        super().__init__(message)
-        self.samples = np.asarray(samples, dtype=int)
-        self.points = np.asarray(points, dtype=int)
 
 
 @dataclass(frozen=True)
@@ -101,6 +93,26 @@ class EstimatorState:
         return dataclasses.replace(self, **changes)
 
 
+def order_label(properties: Mapping[str, Any]) -> str:
+    """``"exact"``, ``"baseline"``, the order as text, or ``"adaptive"`` (no fixed order), from properties."""
+    if properties["exact"]:
+        return "exact"
+    if properties["baseline"]:
+        return "baseline"
+    return str(properties["order"]) if properties["order"] else "adaptive"
+
+
+class _class_or_instance:
+    """A method that receives the class when called on it and the instance when called on one."""
+
+    def __init__(self, func):
+        self.func = func
+        self.__doc__ = func.__doc__
+
+    def __get__(self, obj, cls):
+        return functools.partial(self.func, cls if obj is None else obj)
+
+
 class Estimator:
     """Base class: checks inputs, normalizes shapes, and defines the stateful layer.
 
@@ -119,6 +131,11 @@ class Estimator:
     #: True when ``_propagate`` itself guarantees a finite result with ``z > 0`` (raising
     #: :class:`DepthCrossingError` otherwise), so :meth:`propagate` skips its second pass over the result.
     result_checked: ClassVar[bool] = False
+    #: True for a filter that estimates the depths from the features itself (given none while the
+    #: landmark is seen, it starts from a guess and learns them).
+    learns_depth: ClassVar[bool] = False
+    #: True when :meth:`_propagate_one` gives a fast path for one well-formed sample on Python floats.
+    single_sample_path: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -132,7 +149,7 @@ class Estimator:
         geometry = geometry if geometry is not None else PAPER_SIM_GEOMETRY
         changes = {k: v for k, v in (("Dx", Dx), ("Cx", Cx), ("Cy", Cy)) if v is not None}
         self.geometry = dataclasses.replace(geometry, **changes) if changes else geometry
-        f = _scalar("f", f)
+        f = scalar("f", f)
         if not f > 0:
             raise ValueError(f"f must be > 0, got f = {f!r}")
         self.f = f
@@ -141,27 +158,28 @@ class Estimator:
         g = self.geometry
         return f"{type(self).__name__}(Dx={g.Dx}, Cx={g.Cx}, Cy={g.Cy}, f={self.f})"
 
-    @classmethod
-    def properties(cls) -> dict[str, Any]:
-        """The declared properties, for tables and for choosing an estimator."""
+    @_class_or_instance
+    def properties(self_or_cls) -> dict[str, Any]:
+        """The declared properties, for tables and for choosing an estimator.
+
+        Called on the class: what the class declares. Called on an instance: the same, with the
+        values its options set (``scipy`` with ``method="RK45"`` has ``order`` 5, not DOP853's 8).
+        """
         return {
-            "name": cls.name,
-            "order": cls.order,
-            "exact": cls.exact,
-            "batched": cls.batched,
-            "differentiable": cls.differentiable,
-            "provides_covariance": cls.provides_covariance,
-            "baseline": cls.baseline,
+            "name": self_or_cls.name,
+            "order": self_or_cls.order,
+            "exact": self_or_cls.exact,
+            "batched": self_or_cls.batched,
+            "differentiable": self_or_cls.differentiable,
+            "provides_covariance": self_or_cls.provides_covariance,
+            "baseline": self_or_cls.baseline,
+            "learns_depth": self_or_cls.learns_depth,
         }
 
-    @classmethod
-    def order_label(cls) -> str:
-        """``"exact"``, ``"baseline"``, the order as text, or ``"adaptive"`` (no fixed order)."""
-        if cls.exact:
-            return "exact"
-        if cls.baseline:
-            return "baseline"
-        return str(cls.order) if cls.order else "adaptive"
+    @_class_or_instance
+    def order_label(self_or_cls) -> str:
+        """:func:`order_label` of :meth:`properties`."""
+        return order_label(self_or_cls.properties())
 
     # -- the pure propagation ------------------------------------------------
     def propagate(self, psi, qdot, theta, dt) -> np.ndarray:
@@ -172,6 +190,12 @@ class Estimator:
         Raises ``ValueError`` naming the parameter for bad input, and
         :class:`DepthCrossingError` if a depth reaches 0 within the period.
         """
+        if self.single_sample_path:
+            args = screen_single_sample(psi, qdot, theta, dt)
+            if args is not None:
+                out = self._propagate_one(*args)
+                if out is not None:
+                    return np.array(out)
         psi2, qdot2, theta2, dt2, single = check_inputs(psi, qdot, theta, dt)
         # A point that reaches the camera plane divides by ~0 inside a scheme;
         # check_result turns the non-finite or non-positive result into a clear error.
@@ -181,7 +205,7 @@ class Estimator:
             else:
                 out = np.concatenate(
                     [
-                        self._propagate(psi2[b : b + 1], _row(qdot2, b), _row(theta2, b), _row(dt2, b))
+                        self._propagate(psi2[b : b + 1], row(qdot2, b), row(theta2, b), row(dt2, b))
                         for b in range(psi2.shape[0])
                     ]
                 )
@@ -191,6 +215,13 @@ class Estimator:
 
     def _propagate(self, psi: np.ndarray, qdot: np.ndarray, theta: np.ndarray, dt: np.ndarray) -> np.ndarray:
         raise NotImplementedError(f"{type(self).__name__} must implement _propagate")
+
+    def _propagate_one(self, psi: list, qdot: list, theta: float, dt: float) -> list | None:
+        """Optional fast path (``single_sample_path = True``): one screened sample as Python floats.
+
+        Returns the propagated ``psi`` as a list, or ``None`` to take the checked array path.
+        """
+        return None
 
     # -- the stateful layer used by the closed loop --------------------------
     def reset(self, measurement: Measurement, z=None) -> EstimatorState:
@@ -222,186 +253,3 @@ class Estimator:
         if measurement.z is not None:
             psi[2 * n :][mask] = np.asarray(measurement.z, dtype=float)[mask]
         return state.replace(psi=psi)
-
-
-def _row(a: np.ndarray, b: int) -> np.ndarray:
-    return a if a.shape[0] == 1 else a[b : b + 1]
-
-
-def _scalar(name: str, value) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {name} = {value!r}") from None
-    if not np.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {name} = {out!r}")
-    return out
-
-
-def _first_bad(name: str, arr: np.ndarray, bad: np.ndarray, rule: str) -> ValueError:
-    idx = tuple(int(i) for i in np.argwhere(bad)[0])
-    where = f"{name}[{', '.join(map(str, idx))}]" if idx else name
-    return ValueError(f"{name} must be {rule}, got {where} = {float(arr[idx])!r}")
-
-
-def check_covariance(name: str, M, size: int) -> np.ndarray:
-    """``M`` as a float ``(size, size)`` covariance: finite, symmetric (to 1e-9 relative) and positive definite.
-
-    Raises ``ValueError`` naming ``name``; positive definiteness by a Cholesky factorization, so a
-    covariance that has lost it in a filter (or a user's noise matrix that never had it) stops here.
-    """
-    M = np.asarray(M, dtype=float)
-    if M.shape != (size, size):
-        raise ValueError(f"{name} must have shape ({size}, {size}), got shape {M.shape}")
-    if not np.isfinite(M).all():
-        raise ValueError(f"{name} must be finite")
-    scale = float(np.max(np.abs(M))) if M.size else 0.0
-    asym = float(np.max(np.abs(M - M.T))) if M.size else 0.0
-    if asym > 1e-9 * scale:
-        raise ValueError(f"{name} must be symmetric, got max |{name} - {name}^T| = {asym:.3g} (max |{name}| = {scale:.3g})")
-    try:
-        np.linalg.cholesky(M)
-    except np.linalg.LinAlgError:
-        eig = float(np.linalg.eigvalsh(0.5 * (M + M.T)).min())
-        raise ValueError(f"{name} must be positive definite, got smallest eigenvalue {eig:.3g}") from None
-    return M
-
-
-def in_domain(psi: np.ndarray) -> bool:
-    """Whether every sample of ``psi`` ``(B, 3n)`` is finite with every depth ``> 0``.
-
-    One reduction each and no temporaries: a non-finite entry makes the sum non-finite and a NaN
-    depth fails the minimum. A finite sum that overflows (or ``inf - inf``) only answers ``False``,
-    so a caller's exact check, which names the entry, decides.
-    """
-    n = psi.shape[1] // 3
-    with np.errstate(over="ignore", invalid="ignore"):
-        return bool(np.isfinite(psi.sum()) and psi[:, 2 * n :].min() > 0)
-
-
-def check_inputs(psi, qdot, theta, dt):
-    """Validate and normalize the arguments of ``propagate``.
-
-    Returns ``psi (B, 3n)``, ``qdot (B|1, 3)``, ``theta (B|1,)``, ``dt (B|1,)`` and
-    whether ``psi`` was a single sample.
-    """
-    psi = np.asarray(psi, dtype=float)
-    if psi.ndim not in (1, 2) or psi.shape[-1] == 0 or psi.shape[-1] % 3:
-        raise ValueError(f"psi must have shape (3n,) or (B, 3n) with n >= 1, got shape {psi.shape}")
-    single = psi.ndim == 1
-    psi2 = psi[None] if single else psi
-    B, n = psi2.shape[0], psi2.shape[1] // 3
-    if B == 0:
-        raise ValueError("psi must hold at least one sample, got shape (0, 3n)")
-    z = psi2[:, 2 * n :]
-    if not in_domain(psi2):  # then the exact checks, which name the entry
-        if not np.isfinite(psi2).all():
-            raise _first_bad("psi", psi, ~np.isfinite(psi), "finite")
-        if not (z > 0).all():
-            b, i = np.argwhere(~(z > 0))[0]
-            where = f"z[{i}]" if single else f"z[{b}, {i}]"
-            raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {float(z[b, i])!r}")
-
-    qdot = np.asarray(qdot, dtype=float)
-    if qdot.shape == (3,):
-        qdot2 = qdot[None]
-    elif qdot.ndim == 2 and qdot.shape[1] == 3 and qdot.shape[0] in (1, B) and not single:
-        qdot2 = qdot
-    else:
-        want = "(3,)" if single else f"(3,) or ({B}, 3)"
-        raise ValueError(f"qdot must have shape {want}, got shape {qdot.shape}")
-    if not np.isfinite(qdot2).all():
-        raise _first_bad("qdot", qdot, ~np.isfinite(qdot), "finite")
-
-    theta2 = _per_sample("theta", theta, B, single)
-    dt2 = _per_sample("dt", dt, B, single)
-    if not (dt2 > 0).all():
-        raise _first_bad("dt", np.asarray(dt, dtype=float), ~(np.asarray(dt, dtype=float) > 0), "> 0 seconds")
-    return psi2, qdot2, theta2, dt2, single
-
-
-def _per_sample(name: str, value, B: int, single: bool) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        out = arr.reshape(1)
-    elif arr.ndim == 1 and arr.shape[0] in (1, B) and not single:
-        out = arr
-    else:
-        want = "a scalar" if single else f"a scalar or shape ({B},)"
-        raise ValueError(f"{name} must be {want}, got shape {arr.shape}")
-    if not np.isfinite(out).all():
-        raise _first_bad(name, arr, ~np.isfinite(arr), "finite")
-    return out
-
-
-def screen_single_sample(psi, qdot, theta, dt):
-    """Cheap acceptance test for one well-formed sample, as Python floats, else ``None``.
-
-    ``None`` does not mean the input is bad: the caller then runs
-    :func:`check_inputs`, which either raises the precise error or accepts
-    (a finite input whose sum overflows, say).
-    """
-    if type(psi) is not np.ndarray or psi.ndim != 1 or psi.dtype != np.float64:
-        return None
-    lst = psi.tolist()
-    n3 = len(lst)
-    if n3 == 0 or n3 % 3:
-        return None
-    try:
-        q = qdot.tolist() if type(qdot) is np.ndarray else [float(x) for x in qdot]
-        theta, dt = float(theta), float(dt)
-    except (TypeError, ValueError):
-        return None
-    if len(q) != 3 or type(q[0]) is not float:
-        return None
-    # NaN and inf survive a sum; an overflow to inf only sends us to the full check.
-    if not (math.isfinite(sum(lst) + sum(q) + theta + dt) and dt > 0 and min(lst[2 * n3 // 3 :]) > 0):
-        return None
-    return lst, q, theta, dt
-
-
-def raise_if_depth_crossing(psi, qdot, theta, dt, geometry: RobotGeometry, f: float, cause: Exception) -> None:
-    """After a solver failure: if the true depth of some point reaches 0 within the period, report that.
-
-    Integrators of eq. (4) blow up as ``z -> 0`` (``X``, ``Y`` grow like ``1/z``)
-    and fail with their own messages; the geometric ground truth, sampled at
-    65 instants, tells whether that is the cause. Otherwise ``cause`` is re-raised.
-    """
-    from robot.landmark import geometric_depths
-
-    for b in range(psi.shape[0]):
-        T = float(_row(dt, b)[0])
-        depths = geometric_depths(psi[b], _row(qdot, b)[0], float(_row(theta, b)[0]), np.linspace(0.0, T, 65), geometry, f)
-        if (depths <= 0).any():
-            points = np.nonzero((depths <= 0).any(axis=0))[0]
-            raise DepthCrossingError(
-                f"depth of point {int(points[0])} (sample {b}) reaches 0 within the period (dt = {T!r} s): "
-                f"the point crosses the camera plane (the integrator failed: {str(cause).splitlines()[0][:120]})",
-                np.full(points.size, b),
-                points,
-            ) from cause
-    raise cause
-
-
-def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:
-    """Report a propagation that left the domain instead of returning NaN, inf or ``z <= 0``."""
-    if in_domain(out):
-        return
-    n = out.shape[1] // 3
-    z = out[:, 2 * n :]
-    finite = np.isfinite(out)
-    if finite.all() and (z > 0).all():  # only the one-pass test's sum overflowed
-        return
-    if (z > 0).all() and np.isfinite(z).all():
-        b, j = (int(i) for i in np.argwhere(~finite)[0])
-        raise ValueError(f"the propagation overflowed: sample {b} gives psi[{j}] = {float(out[b, j])!r} from "
-                         f"psi[{j}] = {float(psi[b, j])!r} (inputs too large for float64)")
-    bad_z = ~(z > 0) | ~finite[:, 2 * n :] | ~finite[:, : 2 * n].reshape(-1, n, 2).all(axis=2)
-    samples, points = np.nonzero(bad_z)
-    b, i = int(samples[0]), int(points[0])
-    raise DepthCrossingError(
-        f"depth of point {i} (sample {b}) reached 0 within the period (dt = {float(_row(dt, b)[0])!r} s, "
-        f"z_k = {float(psi[b, 2 * n + i])!r}): the point crossed the camera plane and has no projection",
-        samples,
-        points,
-    )

@@ -16,7 +16,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from estimators.base import Estimator, raise_if_depth_crossing
+from estimators._checks import raise_if_depth_crossing
+from estimators.base import Estimator
 
 
 @lru_cache(maxsize=None)

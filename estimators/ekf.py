@@ -125,8 +125,9 @@ import numpy as np
 from scipy.linalg import block_diag
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from estimators.base import EstimatorState, Measurement, check_covariance, check_inputs, _scalar
-from estimators.exact import ExactEstimator, exact_flow, flow_coefficients, _sinc_scalar
+from estimators._checks import check_covariance, check_inputs, scalar
+from estimators.base import EstimatorState, Measurement
+from estimators.exact import ExactEstimator, exact_flow, flow_coefficients, sinc_scalar
 
 #: exp-like's encoder noise (v m/s, omega rad/s, varpi rad/s), its period jitter (s) and 1 px of feature noise.
 DEFAULT_VELOCITY_NOISE_STD = (0.002, 0.003, 0.003)
@@ -153,7 +154,7 @@ def _triple(name: str, value) -> np.ndarray:
 
 
 def _positive(name: str, value, allow_zero: bool = False) -> float:
-    out = _scalar(name, value)
+    out = scalar(name, value)
     if not (out >= 0 if allow_zero else out > 0):
         raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {name} = {value!r}")
     return out
@@ -240,7 +241,7 @@ class EKFEstimator(ExactEstimator):
             raise ValueError(f"parametrization must be one of {PARAMETRIZATIONS}, got parametrization = {parametrization!r}")
         self.parametrization = parametrization
         self.depth_process_rel = _positive("depth_process_rel", depth_process_rel, allow_zero=True)
-        self.depth_guess_correlation = _scalar("depth_guess_correlation", depth_guess_correlation)
+        self.depth_guess_correlation = scalar("depth_guess_correlation", depth_guess_correlation)
         if not 0.0 <= self.depth_guess_correlation < 1.0:
             raise ValueError(f"depth_guess_correlation must be in [0, 1), got depth_guess_correlation = {depth_guess_correlation!r}")
 
@@ -266,7 +267,7 @@ class EKFEstimator(ExactEstimator):
         p, g, f = psi2[0], self.geometry, self.f
         v, w, pan = (float(x) for x in qdot2[0])
         ca, sa, bz, by, _, _ = flow_coefficients(v, w, pan, float(theta2[0]), float(dt2[0]), g.Dx, g.Cx, g.Cy,
-                                                 math.sin, math.cos, _sinc_scalar)
+                                                 math.sin, math.cos, sinc_scalar)
         n = p.size // 3
         X, Y, z = p[0 : 2 * n : 2], p[1 : 2 * n : 2], p[2 * n :]
         z1 = z * (ca + sa * Y / f) + bz
@@ -526,12 +527,15 @@ class UKFEstimator(EKFEstimator):
     """
 
     name = "ukf"
+    # The predicted mean is the sigma points' weighted mean, not the closed form: off by the
+    # unscented transform's error (~6e-6 relative over a 50 ms period at paper-sim's speeds).
+    exact = False
 
     def __init__(self, geometry=None, *, alpha: float = 0.1, beta: float = 2.0, kappa: float = 0.0, **options):
         super().__init__(geometry, **options)
         self.alpha = _positive("alpha", alpha)
         self.beta = _positive("beta", beta, allow_zero=True)
-        self.kappa = _scalar("kappa", kappa)
+        self.kappa = scalar("kappa", kappa)
 
     def _ukf(self, dim_x: int, dim_z: int, hx=None) -> _ExactFlowUKF:
         points = MerweScaledSigmaPoints(dim_x, alpha=self.alpha, beta=self.beta, kappa=self.kappa)

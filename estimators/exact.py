@@ -69,17 +69,18 @@ import math
 
 import numpy as np
 
-from estimators.base import DepthCrossingError, Estimator, check_result, in_domain, screen_single_sample
+from estimators._checks import DepthCrossingError, check_result, in_domain
+from estimators.base import Estimator
 
 _DENSE_SUBINTERVALS = 64
 
 
-def _sinc_scalar(u: float) -> float:
+def sinc_scalar(u: float) -> float:
     # sin(u)/u is correctly rounded to ~1 ulp for every u != 0, subnormals included.
     return math.sin(u) / u if u != 0.0 else 1.0
 
 
-def _sinc_array(u):
+def sinc_array(u):
     # sin(u)/u directly: np.sinc(u / pi) rescales twice (an ulp more error, four more passes).
     u = np.asarray(u, dtype=float)
     flat = u.reshape(-1)
@@ -144,7 +145,7 @@ def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) ->
         # The result check of Estimator.propagate (result_checked), on the block while it is in cache.
         bad = bad or (check_depth and not in_domain(out[blk]))
     if check_depth and suspect.any():
-        _check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, np.nonzero(suspect)[0])
+        check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, np.nonzero(suspect)[0])
     if bad:
         check_result(out, psi, qdot, theta, dt)
     return out
@@ -161,7 +162,7 @@ def _apply_map(p, o, qdot, theta, dt, Dx, Cx, Cy, f, suspect):
     m, n3 = p.shape
     n = n3 // 3
     ca, sa, bz, by, A, gnorm = flow_coefficients(
-        qdot[:, 0], qdot[:, 1], qdot[:, 2], theta, dt, Dx, Cx, Cy, np.sin, np.cos, _sinc_array
+        qdot[:, 0], qdot[:, 1], qdot[:, 2], theta, dt, Dx, Cx, Cy, np.sin, np.cos, sinc_array
     )
     pT = p.T.copy()
     X, Y, z = pT[0 : 2 * n : 2], pT[1 : 2 * n : 2], pT[2 * n :]
@@ -171,7 +172,7 @@ def _apply_map(p, o, qdot, theta, dt, Dx, Cx, Cy, f, suspect):
     z1 *= z
     z1 += bz
     if suspect is not None:
-        # Depth screen (see _check_depth_within_period), rearranged as z1 > k0 + z (k1 + k2 |Y|).
+        # Depth screen (see check_depth_within_period), rearranged as z1 > k0 + z (k1 + k2 |Y|).
         absA = np.abs(A)
         k0 = (np.abs(qdot[:, 0]) + np.abs(qdot[:, 1]) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)) * dt
         r = np.abs(Y)
@@ -202,8 +203,8 @@ def exact_flow_single(psi: list, qdot, theta: float, dt: float, Dx, Cx, Cy, f) -
     """
     n = len(psi) // 3
     v, w, p = qdot
-    ca, sa, bz, by, A, gnorm = flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, math.sin, math.cos, _sinc_scalar)
-    # Depth screen of _check_depth_within_period, per point: z + z1 > (L0 + |A| z (1 + |Y| / f)) dt,
+    ca, sa, bz, by, A, gnorm = flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, math.sin, math.cos, sinc_scalar)
+    # Depth screen of check_depth_within_period, per point: z + z1 > (L0 + |A| z (1 + |Y| / f)) dt,
     # rearranged as z1 > k0 + z (k1 + k2 |Y|).
     k1 = abs(A) * dt - 1.0
     k2 = abs(A) * dt / f
@@ -224,7 +225,7 @@ def exact_flow_single(psi: list, qdot, theta: float, dt: float, Dx, Cx, Cy, f) -
     return out if math.isfinite(sum(out)) else None  # an overflow: the array path reports it
 
 
-def _check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, rows):
+def check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, rows):
     """Decide, for the samples ``rows`` that the cheap screen could not clear, whether a depth reaches 0.
 
     ``|dz/dtau| = |V_z - A y| <= L = |v| + |omega Dx| + |A| (2 |Cy| + |w'_k| + |g| dt)``
@@ -277,15 +278,11 @@ class ExactEstimator(Estimator):
     provides_covariance = False
     result_checked = True  # exact_flow checks each block's result while it is in cache
 
-    def propagate(self, psi, qdot, theta, dt):
-        # One sample on Python floats: ~5x less overhead than the array path at n = 9.
-        args = screen_single_sample(psi, qdot, theta, dt)
-        if args is not None:
-            g = self.geometry
-            out = exact_flow_single(*args, g.Dx, g.Cx, g.Cy, self.f)
-            if out is not None:
-                return np.array(out)
-        return super().propagate(psi, qdot, theta, dt)
+    single_sample_path = True  # one sample on Python floats: ~5x less overhead than the array path at n = 9
+
+    def _propagate_one(self, psi, qdot, theta, dt):
+        g = self.geometry
+        return exact_flow_single(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f)
 
     def _propagate(self, psi, qdot, theta, dt):
         g = self.geometry

@@ -23,11 +23,11 @@ import functools
 import numpy as np
 
 from estimators.base import Estimator
-from estimators.exact import _check_depth_within_period, flow_coefficients
+from estimators.exact import check_depth_within_period, flow_coefficients
 
 
 @functools.cache
-def _jax():
+def jax_modules():
     import jax
     import jax.numpy as jnp
 
@@ -35,7 +35,7 @@ def _jax():
 
 
 def _sinc(u):
-    _, jnp = _jax()
+    _, jnp = jax_modules()
     return jnp.sinc(u / jnp.pi)  # jnp.sinc has the right derivatives at 0
 
 
@@ -45,7 +45,7 @@ def _map(psi, qdot, theta, dt, params):
     ``suspect`` is True where the depth screen of :mod:`estimators.exact` cannot
     prove ``z > 0`` over the period.
     """
-    _, jnp = _jax()
+    _, jnp = jax_modules()
     Dx, Cx, Cy, f = params
     n = psi.shape[-1] // 3
     X, Y, z = psi[..., 0 : 2 * n : 2], psi[..., 1 : 2 * n : 2], psi[..., 2 * n :]
@@ -69,19 +69,19 @@ def flow(psi, qdot, theta, dt, params):
 
     Returns ``(psi1, suspect)``; differentiable in every argument.
     """
-    _, jnp = _jax()
+    _, jnp = jax_modules()
     X1, Y1, z1, suspect = _map(psi, qdot, theta, dt, params)
     return jnp.concatenate([jnp.stack([X1, Y1], axis=-1).reshape(-1), z1]), suspect
 
 
 @functools.cache
-def _batched():
+def batched_kernel():
     """``jit(vmap(_map))`` over samples; components out, interleaved by numpy.
 
     Fusing the interleave into the kernel made XLA recompute the per-sample
     coefficients for every output element (4x slower).
     """
-    jax, _ = _jax()
+    jax, _ = jax_modules()
     return jax.jit(jax.vmap(_map, in_axes=(0, 0, 0, 0, None)))
 
 
@@ -93,7 +93,7 @@ def rollout(psi0, qdots, thetas, dts, params):
     from the encoder), ``dts`` ``(m,)`` the periods it assumes and
     ``params = (Dx, Cx, Cy, f)`` its calibration. Differentiate it with ``jax.jacfwd``.
     """
-    jax, _ = _jax()
+    jax, _ = jax_modules()
 
     def step(psi, inputs):
         q, theta, dt = inputs
@@ -115,12 +115,12 @@ class ExactJaxEstimator(Estimator):
     provides_covariance = False
 
     def _propagate(self, psi, qdot, theta, dt):
-        jax, jnp = _jax()
+        jax, jnp = jax_modules()
         B = psi.shape[0]
         g = self.geometry
         n = psi.shape[1] // 3
         with jax.enable_x64(True):
-            X1, Y1, z1, suspect = _batched()(
+            X1, Y1, z1, suspect = batched_kernel()(
                 jnp.asarray(psi),
                 jnp.asarray(np.broadcast_to(qdot, (B, 3))),
                 jnp.asarray(np.broadcast_to(theta, (B,))),
@@ -131,5 +131,5 @@ class ExactJaxEstimator(Estimator):
             out[:, 0 : 2 * n : 2], out[:, 1 : 2 * n : 2], out[:, 2 * n :] = X1, Y1, z1
             suspect = np.asarray(suspect)
         if suspect.any():
-            _check_depth_within_period(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f, np.flatnonzero(suspect))
+            check_depth_within_period(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f, np.flatnonzero(suspect))
         return out

@@ -9,6 +9,13 @@ scipy load only when asked for). Third-party packages declare
 The group is read lazily, on the first lookup or listing that needs it,
 never at import time; a plugin that fails to load warns with its name and
 is skipped, so one broken package cannot break the others.
+
+Each name has a :class:`EstimatorSpec` (as Gymnasium's ``EnvSpec``): its
+factory and its declared properties. A class declares its own; a plain
+function may declare them at registration (``register(name, fn,
+properties={...})``), or they are read from the estimator it builds with no
+options. So every factory works wherever properties are read: ``visloss
+run``, ``compare``, ``estimators``.
 """
 
 from __future__ import annotations
@@ -16,7 +23,8 @@ from __future__ import annotations
 import importlib
 import warnings
 from importlib.metadata import entry_points
-from typing import Any, Callable
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
 
 ENTRY_POINT_GROUP = "visloss.estimators"
 
@@ -34,6 +42,7 @@ _BUILTINS: dict[str, str] = {
 }
 
 _registry: dict[str, str | Callable[..., Any]] = dict(_BUILTINS)
+_declared: dict[str, Mapping[str, Any]] = {}  # properties declared at registration, by name
 _plugin_names: set[str] = set()  # names that came from entry points, loaded or not
 _plugins_loaded = False
 
@@ -42,15 +51,42 @@ class PluginWarning(UserWarning):
     """A ``visloss.estimators`` entry point could not be read or loaded."""
 
 
-def register(name: str, factory: str | Callable[..., Any], *, overwrite: bool = False) -> None:
-    """Register ``factory`` (a callable returning an estimator, or a ``"module:attr"`` string) as ``name``."""
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """A registered name: its factory and the properties it declares (``Estimator.properties()``'s keys)."""
+
+    name: str
+    factory: Callable[..., Any]
+    properties: Mapping[str, Any] = field(default_factory=dict)
+
+    def create(self, **options):
+        """The estimator, built with ``options``."""
+        return self.factory(**options)
+
+    def __getitem__(self, key: str) -> Any:
+        return self.properties[key]
+
+
+def register(name: str, factory: str | Callable[..., Any], *, overwrite: bool = False,
+             properties: Mapping[str, Any] | None = None) -> None:
+    """Register ``factory`` (a callable returning an estimator, or a ``"module:attr"`` string) as ``name``.
+
+    ``properties`` (optional) declares what the factory builds, with the keys of
+    :meth:`estimators.Estimator.properties`; without it they are read from the class, or from the
+    estimator the factory builds with no options.
+    """
     if not isinstance(name, str) or not name:
         raise ValueError(f"name must be a non-empty string, got name = {name!r}")
     if not (callable(factory) or (isinstance(factory, str) and ":" in factory)):
         raise ValueError(f"factory must be callable or a 'module:attr' string, got factory = {factory!r}")
     if name in _registry and not overwrite:
         raise ValueError(f"estimator {name!r} is already registered; pass overwrite=True to replace it")
+    if properties is not None and not isinstance(properties, Mapping):
+        raise ValueError(f"properties must be a mapping, got properties = {properties!r}")
     _registry[name] = factory
+    _declared.pop(name, None)
+    if properties is not None:
+        _declared[name] = dict(properties)
 
 
 def unregister(name: str) -> None:
@@ -58,6 +94,7 @@ def unregister(name: str) -> None:
     if name not in _registry:
         raise KeyError(f"no estimator named {name!r}")
     del _registry[name]
+    _declared.pop(name, None)
 
 
 def _load_plugins() -> None:
@@ -81,6 +118,7 @@ def reload_plugins() -> None:
     global _plugins_loaded
     for key in _plugin_names:
         _registry.pop(key, None)
+        _declared.pop(key, None)
     _plugin_names.clear()
     _plugins_loaded = False
     _load_plugins()
@@ -120,9 +158,36 @@ def get(name: str) -> Callable[..., Any]:
     raise ValueError(f"unknown estimator {name!r}; valid names: {', '.join(names())}")
 
 
+def spec(name: str) -> EstimatorSpec:
+    """The :class:`EstimatorSpec` of ``name``: its factory and declared properties."""
+    factory = get(name)
+    props = _declared.get(name)
+    if props is not None and "name" not in props:  # declared at registration: the rest takes the defaults
+        from estimators.base import Estimator
+
+        props = {**Estimator.properties(), "name": name, **props}
+        _declared[name] = props
+    if props is None:
+        source = factory if isinstance(factory, type) and hasattr(factory, "properties") else None
+        if source is None:  # a plain function: what it builds declares them
+            source = factory()
+            if not hasattr(source, "properties"):
+                raise TypeError(f"estimator {name!r}: its factory built {type(source).__name__}, which has no "
+                                "properties(); subclass estimators.Estimator or pass properties= to register")
+        props = source.properties()
+        _declared[name] = props
+    return EstimatorSpec(name, factory, dict(props))
+
+
 def create(name_or_estimator, **options):
-    """An estimator by registered name (with keyword options such as ``Dx``, ``f``), or an instance as is."""
+    """An estimator by registered name or class (with keyword options such as ``Dx``, ``f``), or an instance as is."""
+    if isinstance(name_or_estimator, type):
+        if not hasattr(name_or_estimator, "propagate"):
+            raise TypeError(f"create takes an estimator class, got the class {name_or_estimator.__name__}")
+        return name_or_estimator(**options)
     if not isinstance(name_or_estimator, str):
+        if not hasattr(name_or_estimator, "propagate"):
+            raise TypeError(f"create takes a registered name, an estimator class or an instance, got {name_or_estimator!r}")
         if options:
             raise ValueError("options cannot be given with an estimator instance")
         return name_or_estimator

@@ -7,9 +7,11 @@ rtol = atol = 1e-12) the numerical reference of ``visloss validate``.
 from __future__ import annotations
 
 import numpy as np
+import scipy.integrate
 from scipy.integrate import solve_ivp
 
-from estimators.base import Estimator, raise_if_depth_crossing
+from estimators._checks import raise_if_depth_crossing
+from estimators.base import Estimator
 from robot.interaction import psi_dot
 
 
@@ -17,7 +19,7 @@ class ScipyEstimator(Estimator):
     """Adaptive ``solve_ivp`` (DOP853 by default) over each period."""
 
     name = "scipy"
-    order = 8
+    order = 8  # DOP853, the default method; an instance reports its own method's
     batched = False
 
     def __init__(self, geometry=None, *, method: str = "DOP853", rtol: float = 1e-10, atol: float = 1e-10, **kwargs):
@@ -25,7 +27,12 @@ class ScipyEstimator(Estimator):
         for key, value in (("rtol", rtol), ("atol", atol)):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{key} must be > 0, got {key} = {value!r}")
+        solver = getattr(scipy.integrate, method, None) if isinstance(method, str) else method
+        if not (isinstance(solver, type) and issubclass(solver, scipy.integrate.OdeSolver)):
+            raise ValueError(f"method must name a scipy.integrate.OdeSolver (RK45, DOP853, Radau, ...), got method = {method!r}")
         self.method, self.rtol, self.atol = method, float(rtol), float(atol)
+        # the order of the method's solution; Radau, BDF and LSODA vary theirs (None: adaptive)
+        self.order = getattr(solver, "order", None)
 
     def _propagate(self, psi, qdot, theta, dt):
         q, th0 = qdot[0], float(theta[0])

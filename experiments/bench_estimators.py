@@ -96,9 +96,9 @@ def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int
     JAX program would call). Its first call at each shape compiles: that time is
     reported apart from the steady state.
     """
-    from estimators.exact_jax import _batched, _jax
+    from estimators.exact_jax import batched_kernel, jax_modules
 
-    jax, jnp = _jax()
+    jax, jnp = jax_modules()
     rng = np.random.default_rng(seed)
     exact, ejax = estimators.create("exact"), estimators.create("exact-jax")
     g = exact.geometry
@@ -117,7 +117,7 @@ def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int
         t_jx = _median_time(lambda: ejax.propagate(P, Q, TH, DT), repeat, rounds)
         with jax.enable_x64(True):
             args = (jnp.asarray(P), jnp.asarray(Q), jnp.asarray(TH), jnp.full(B, DT), (g.Dx, g.Cx, g.Cy, exact.f))
-            kernel = _batched()
+            kernel = batched_kernel()
             jax.block_until_ready(kernel(*args))
             t_k = _median_time(lambda: jax.block_until_ready(kernel(*args)), repeat, rounds)
         rows.append({"B": B, "numpy": B * N_POINTS / t_np, "jax_interface": B * N_POINTS / t_jx,

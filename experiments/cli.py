@@ -96,12 +96,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "estimators":
         import estimators
+        from estimators.base import order_label
 
         for name in estimators.names():
-            cls = estimators.get(name)
-            props = cls.properties()
-            flags = [k for k in ("batched", "differentiable", "provides_covariance") if props[k]]
-            print(f"{name:<10} order={cls.order_label():<9} {' '.join(flags)}")
+            props = estimators.spec(name).properties
+            flags = [k for k in ("batched", "differentiable", "provides_covariance", "learns_depth") if props[k]]
+            print(f"{name:<10} order={order_label(props):<9} {' '.join(flags)}")
         return 0
     return 2
 

@@ -109,14 +109,14 @@ def create_estimator(scenario: Scenario, name: str, **options):
     """The estimator ``name`` as a run of ``scenario`` uses it: the robot's model geometry; a filter tuned to
     the scenario's sensors and, if it learns depth under ``depth = "ekf"``, started from ``depth_guess``.
     ``options`` override any of these."""
-    cls = _estimators.get(name)
+    spec = _estimators.spec(name)
     model, f_model = scenario.model_geometry()  # what the robot believes (calibration errors)
     defaults = {"geometry": model, "f": f_model}
-    if cls.provides_covariance:
+    if spec["provides_covariance"]:
         defaults.update(filter_options(scenario))
-    if scenario.depth == "ekf" and getattr(cls, "learns_depth", False):
+    if scenario.depth == "ekf" and spec["learns_depth"]:
         defaults["depth_guess"] = scenario.depth_guess
-    return _estimators.create(name, **{**defaults, **options})
+    return spec.create(**{**defaults, **options})
 
 
 def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress: bool = False) -> RunLog:

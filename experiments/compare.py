@@ -142,7 +142,7 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
     manifest = {
         "command": argv if argv is not None else sys.argv,
         "quick": quick,
-        "estimators": {n: _estimators.get(n).properties() for n in names},
+        "estimators": {n: dict(_estimators.spec(n).properties) for n in names},
         "scenarios": [sc.source | {"seed": sc.seed, "max_steps": sc.max_steps} for sc in built],
         "versions": versions(),
         "git": git_state(),

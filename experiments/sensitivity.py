@@ -82,9 +82,9 @@ def true_trajectory(scenario: scenarios.Scenario, motion: Motion):
 
 def jacobians(scenario: scenarios.Scenario, motion: Motion) -> Jacobians:
     """All sensitivities of the exact reconstruction over ``motion`` (JAX forward mode through the scan)."""
-    from estimators.exact_jax import _jax, rollout
+    from estimators.exact_jax import jax_modules, rollout
 
-    jax, jnp = _jax()
+    jax, jnp = jax_modules()
     psi0, thetas, _ = true_trajectory(scenario, motion)
     g = scenario.geometry
     m = motion.qdot.shape[0]

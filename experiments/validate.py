@@ -97,7 +97,7 @@ def validate(names: list[str], count: int, seed: int, progress: bool = True) -> 
         orders[name] = points
         repeat = 20 if name in ("scipy", "casadi") else 200
         rows.append(
-            ValidationRow(name, e_ivp, e_geo, worst, e_sing, order, type(est).order_label(), time_per_step(est, cases[0], repeat))
+            ValidationRow(name, e_ivp, e_geo, worst, e_sing, order, est.order_label(), time_per_step(est, cases[0], repeat))
         )
     return rows, orders
 

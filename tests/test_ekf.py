@@ -23,7 +23,9 @@ FILTERS = ("ekf", "ukf")
 def test_registered_with_covariance(name):
     est = estimators.create(name)
     props = type(est).properties()
-    assert props["name"] == name and props["provides_covariance"] and props["exact"]
+    assert props["name"] == name and props["provides_covariance"] and props["learns_depth"]
+    # the EKF's predicted mean is the closed form; the UKF's is the sigma points' mean (not exact)
+    assert props["exact"] == (name == "ekf")
 
 
 @pytest.mark.parametrize("name", FILTERS)

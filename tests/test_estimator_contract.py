@@ -29,7 +29,8 @@ from conftest import (
 )
 
 NAMES = estimators.names()
-PROPERTY_KEYS = {"name", "order", "exact", "batched", "differentiable", "provides_covariance", "baseline"}
+PROPERTY_KEYS = {"name", "order", "exact", "batched", "differentiable", "provides_covariance", "baseline",
+                 "learns_depth"}
 
 
 @pytest.fixture(params=NAMES)
@@ -56,8 +57,12 @@ def test_properties_declared(name):
     props = type(est).properties()
     assert set(props) == PROPERTY_KEYS
     assert props["name"] == name
-    for key in ("exact", "batched", "differentiable", "provides_covariance", "baseline"):
+    for key in ("exact", "batched", "differentiable", "provides_covariance", "baseline", "learns_depth"):
         assert isinstance(props[key], bool), key
+    # the registry's spec declares what the estimator built with no options has
+    assert dict(estimators.spec(name).properties) == est.properties()
+    if props["learns_depth"]:
+        assert props["provides_covariance"]  # learning depth from features needs a covariance
     assert props["order"] is None or (isinstance(props["order"], int) and props["order"] >= 1)
     if props["exact"]:
         assert props["order"] is None  # a closed form has no step-size order

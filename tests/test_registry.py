@@ -134,6 +134,64 @@ def test_register_a_factory_function_and_duplicates(scratch_names):
         estimators.unregister("test-exact-factory")
 
 
+def test_a_plain_function_factory_works_everywhere(scratch_names):
+    """The registry, not the caller, knows what a name declares: a function factory runs a closed loop."""
+    from experiments.sim import closed_loop, scenario
+
+    scratch_names += ["test-filter-factory", "test-declared"]
+
+    def filter_factory(**options):
+        return estimators.get("ekf")(**options)
+
+    estimators.register("test-filter-factory", filter_factory)
+    spec = estimators.spec("test-filter-factory")
+    assert spec.factory is filter_factory and spec.name == "test-filter-factory"
+    assert spec["provides_covariance"] and spec["learns_depth"] and spec["exact"]
+    # run-time use reads the spec: filter tuning and the depth guess reach the function's options
+    sc = scenario.with_fields(scenario.load("exp-like"), depth="ekf", depth_guess=1.5, max_steps=3)
+    est = closed_loop.create_estimator(sc, "test-filter-factory")
+    assert est.depth_guess == 1.5 and est.feature_noise_px == sc.camera.feature_noise_px
+    assert closed_loop.run(sc, "test-filter-factory").steps == 3
+
+    # properties declared at registration win, and the rest take the base class's defaults
+    estimators.register("test-declared", lambda **o: FrozenEstimator(**o), properties={"baseline": True})
+    props = estimators.spec("test-declared").properties
+    assert props["baseline"] is True and props["name"] == "test-declared" and props["order"] is None
+    assert props["provides_covariance"] is False
+    with pytest.raises(ValueError, match="properties"):
+        estimators.register("test-bad-props", FrozenEstimator, properties=["baseline"])
+
+
+def test_a_factory_that_builds_no_estimator_is_named(scratch_names):
+    scratch_names.append("test-not-an-estimator")
+    estimators.register("test-not-an-estimator", lambda **o: object())
+    with pytest.raises(TypeError, match="test-not-an-estimator"):
+        estimators.spec("test-not-an-estimator")
+
+
+@pytest.mark.parametrize("bad", [None, 3, 1.5, ["exact"]])
+def test_create_refuses_what_is_neither_name_class_nor_estimator(bad):
+    with pytest.raises(TypeError, match="registered name"):
+        estimators.create(bad)
+
+
+def test_create_takes_a_class():
+    est = estimators.create(FrozenEstimator, Dx=0.3)
+    assert isinstance(est, FrozenEstimator) and est.geometry.Dx == 0.3
+    with pytest.raises(TypeError, match="class"):
+        estimators.create(dict)
+
+
+def test_order_depends_on_the_instances_options():
+    """As diffrax's ``order``: scipy's order is its method's (scipy's OdeSolver.order), not a class constant."""
+    assert estimators.create("scipy").properties()["order"] == 8  # DOP853
+    assert estimators.create("scipy", method="RK45").properties()["order"] == 5
+    assert estimators.create("scipy", method="RK23").order_label() == "3"
+    assert estimators.create("scipy", method="Radau").order_label() == "adaptive"
+    with pytest.raises(ValueError, match="method"):
+        estimators.create("scipy", method="NoSuchMethod")
+
+
 def test_register_a_module_attr_string(scratch_names):
     scratch_names.append("test-rk4-by-string")
     estimators.register("test-rk4-by-string", "estimators.runge_kutta:RK4Estimator")

@@ -1,0 +1,209 @@
+"""Input and result checks shared by the estimators (a private module of public names, scipy style).
+
+Every check raises ``ValueError`` naming the parameter and the bad value, or
+:class:`estimators.base.DepthCrossingError` for a point that crosses the
+camera plane; none returns NaN.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robot.geometry import RobotGeometry
+
+
+class DepthCrossingError(ValueError):
+    """A point's depth reached 0 inside the period: it passed through the camera's plane.
+
+    ``samples`` and ``points`` give the batch and point indices concerned.
+    """
+
+    def __init__(self, message: str, samples, points):
+        super().__init__(message)
+        self.samples = np.asarray(samples, dtype=int)
+        self.points = np.asarray(points, dtype=int)
+
+
+def row(a: np.ndarray, b: int) -> np.ndarray:
+    return a if a.shape[0] == 1 else a[b : b + 1]
+
+
+def scalar(name: str, value) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {name} = {value!r}") from None
+    if not np.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {name} = {out!r}")
+    return out
+
+
+def first_bad(name: str, arr: np.ndarray, bad: np.ndarray, rule: str) -> ValueError:
+    idx = tuple(int(i) for i in np.argwhere(bad)[0])
+    where = f"{name}[{', '.join(map(str, idx))}]" if idx else name
+    return ValueError(f"{name} must be {rule}, got {where} = {float(arr[idx])!r}")
+
+
+def check_covariance(name: str, M, size: int) -> np.ndarray:
+    """``M`` as a float ``(size, size)`` covariance: finite, symmetric (to 1e-9 relative) and positive definite.
+
+    Raises ``ValueError`` naming ``name``; positive definiteness by a Cholesky factorization, so a
+    covariance that has lost it in a filter (or a user's noise matrix that never had it) stops here.
+    """
+    M = np.asarray(M, dtype=float)
+    if M.shape != (size, size):
+        raise ValueError(f"{name} must have shape ({size}, {size}), got shape {M.shape}")
+    if not np.isfinite(M).all():
+        raise ValueError(f"{name} must be finite")
+    scale = float(np.max(np.abs(M))) if M.size else 0.0
+    asym = float(np.max(np.abs(M - M.T))) if M.size else 0.0
+    if asym > 1e-9 * scale:
+        raise ValueError(f"{name} must be symmetric, got max |{name} - {name}^T| = {asym:.3g} (max |{name}| = {scale:.3g})")
+    try:
+        np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        eig = float(np.linalg.eigvalsh(0.5 * (M + M.T)).min())
+        raise ValueError(f"{name} must be positive definite, got smallest eigenvalue {eig:.3g}") from None
+    return M
+
+
+def in_domain(psi: np.ndarray) -> bool:
+    """Whether every sample of ``psi`` ``(B, 3n)`` is finite with every depth ``> 0``.
+
+    One reduction each and no temporaries: a non-finite entry makes the sum non-finite and a NaN
+    depth fails the minimum. A finite sum that overflows (or ``inf - inf``) only answers ``False``,
+    so a caller's exact check, which names the entry, decides.
+    """
+    n = psi.shape[1] // 3
+    with np.errstate(over="ignore", invalid="ignore"):
+        return bool(np.isfinite(psi.sum()) and psi[:, 2 * n :].min() > 0)
+
+
+def check_inputs(psi, qdot, theta, dt):
+    """Validate and normalize the arguments of ``propagate``.
+
+    Returns ``psi (B, 3n)``, ``qdot (B|1, 3)``, ``theta (B|1,)``, ``dt (B|1,)`` and
+    whether ``psi`` was a single sample.
+    """
+    psi = np.asarray(psi, dtype=float)
+    if psi.ndim not in (1, 2) or psi.shape[-1] == 0 or psi.shape[-1] % 3:
+        raise ValueError(f"psi must have shape (3n,) or (B, 3n) with n >= 1, got shape {psi.shape}")
+    single = psi.ndim == 1
+    psi2 = psi[None] if single else psi
+    B, n = psi2.shape[0], psi2.shape[1] // 3
+    if B == 0:
+        raise ValueError("psi must hold at least one sample, got shape (0, 3n)")
+    z = psi2[:, 2 * n :]
+    if not in_domain(psi2):  # then the exact checks, which name the entry
+        if not np.isfinite(psi2).all():
+            raise first_bad("psi", psi, ~np.isfinite(psi), "finite")
+        if not (z > 0).all():
+            b, i = np.argwhere(~(z > 0))[0]
+            where = f"z[{i}]" if single else f"z[{b}, {i}]"
+            raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {float(z[b, i])!r}")
+
+    qdot = np.asarray(qdot, dtype=float)
+    if qdot.shape == (3,):
+        qdot2 = qdot[None]
+    elif qdot.ndim == 2 and qdot.shape[1] == 3 and qdot.shape[0] in (1, B) and not single:
+        qdot2 = qdot
+    else:
+        want = "(3,)" if single else f"(3,) or ({B}, 3)"
+        raise ValueError(f"qdot must have shape {want}, got shape {qdot.shape}")
+    if not np.isfinite(qdot2).all():
+        raise first_bad("qdot", qdot, ~np.isfinite(qdot), "finite")
+
+    theta2 = per_sample("theta", theta, B, single)
+    dt2 = per_sample("dt", dt, B, single)
+    if not (dt2 > 0).all():
+        raise first_bad("dt", np.asarray(dt, dtype=float), ~(np.asarray(dt, dtype=float) > 0), "> 0 seconds")
+    return psi2, qdot2, theta2, dt2, single
+
+
+def per_sample(name: str, value, B: int, single: bool) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        out = arr.reshape(1)
+    elif arr.ndim == 1 and arr.shape[0] in (1, B) and not single:
+        out = arr
+    else:
+        want = "a scalar" if single else f"a scalar or shape ({B},)"
+        raise ValueError(f"{name} must be {want}, got shape {arr.shape}")
+    if not np.isfinite(out).all():
+        raise first_bad(name, arr, ~np.isfinite(arr), "finite")
+    return out
+
+
+def screen_single_sample(psi, qdot, theta, dt):
+    """Cheap acceptance test for one well-formed sample, as Python floats, else ``None``.
+
+    ``None`` does not mean the input is bad: the caller then runs
+    :func:`check_inputs`, which either raises the precise error or accepts
+    (a finite input whose sum overflows, say).
+    """
+    if type(psi) is not np.ndarray or psi.ndim != 1 or psi.dtype != np.float64:
+        return None
+    lst = psi.tolist()
+    n3 = len(lst)
+    if n3 == 0 or n3 % 3:
+        return None
+    try:
+        q = qdot.tolist() if type(qdot) is np.ndarray else [float(x) for x in qdot]
+        theta, dt = float(theta), float(dt)
+    except (TypeError, ValueError):
+        return None
+    if len(q) != 3 or type(q[0]) is not float:
+        return None
+    # NaN and inf survive a sum; an overflow to inf only sends us to the full check.
+    if not (math.isfinite(sum(lst) + sum(q) + theta + dt) and dt > 0 and min(lst[2 * n3 // 3 :]) > 0):
+        return None
+    return lst, q, theta, dt
+
+
+def raise_if_depth_crossing(psi, qdot, theta, dt, geometry: RobotGeometry, f: float, cause: Exception) -> None:
+    """After a solver failure: if the true depth of some point reaches 0 within the period, report that.
+
+    Integrators of eq. (4) blow up as ``z -> 0`` (``X``, ``Y`` grow like ``1/z``)
+    and fail with their own messages; the geometric ground truth, sampled at
+    65 instants, tells whether that is the cause. Otherwise ``cause`` is re-raised.
+    """
+    from robot.landmark import geometric_depths
+
+    for b in range(psi.shape[0]):
+        T = float(row(dt, b)[0])
+        depths = geometric_depths(psi[b], row(qdot, b)[0], float(row(theta, b)[0]), np.linspace(0.0, T, 65), geometry, f)
+        if (depths <= 0).any():
+            points = np.nonzero((depths <= 0).any(axis=0))[0]
+            raise DepthCrossingError(
+                f"depth of point {int(points[0])} (sample {b}) reaches 0 within the period (dt = {T!r} s): "
+                f"the point crosses the camera plane (the integrator failed: {str(cause).splitlines()[0][:120]})",
+                np.full(points.size, b),
+                points,
+            ) from cause
+    raise cause
+
+
+def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:
+    """Report a propagation that left the domain instead of returning NaN, inf or ``z <= 0``."""
+    if in_domain(out):
+        return
+    n = out.shape[1] // 3
+    z = out[:, 2 * n :]
+    finite = np.isfinite(out)
+    if finite.all() and (z > 0).all():  # only the one-pass test's sum overflowed
+        return
+    if (z > 0).all() and np.isfinite(z).all():
+        b, j = (int(i) for i in np.argwhere(~finite)[0])
+        raise ValueError(f"the propagation overflowed: sample {b} gives psi[{j}] = {float(out[b, j])!r} from "
+                         f"psi[{j}] = {float(psi[b, j])!r} (inputs too large for float64)")
+    bad_z = ~(z > 0) | ~finite[:, 2 * n :] | ~finite[:, : 2 * n].reshape(-1, n, 2).all(axis=2)
+    samples, points = np.nonzero(bad_z)
+    b, i = int(samples[0]), int(points[0])
+    raise DepthCrossingError(
+        f"depth of point {i} (sample {b}) reached 0 within the period (dt = {float(row(dt, b)[0])!r} s, "
+        f"z_k = {float(psi[b, 2 * n + i])!r}): the point crossed the camera plane and has no projection",
+        samples,
+        points,
+    )

@@ -1,0 +1,101 @@
+"""Where a result comes from, written beside it: versions, git state, strict JSON, manifests, one timer.
+
+Every command that writes results goes through this module, so every JSON
+file the toolkit writes is strict JSON (RFC 8259): a non-finite float (an
+infinite clearance when there is no obstacle, a NaN error when there is no
+loss) is written as ``null``, never as ``Infinity`` or ``NaN``, and numpy
+scalars and arrays become numbers and lists.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import platform
+import subprocess
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Callable
+
+#: Distributions whose versions a manifest records.
+PACKAGES = ("numpy", "scipy", "casadi", "filterpy", "jax", "matplotlib", "tqdm", "dask", "pandas", "visloss")
+
+
+def git_state() -> dict:
+    """Commit and dirtiness of the checkout the package runs from (``None`` outside git)."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                                check=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                                    capture_output=True, text=True, check=True).stdout.strip())
+        return {"commit": commit, "dirty": dirty}
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+
+
+def versions() -> dict:
+    """Python, platform and the version of each of :data:`PACKAGES` (``None`` if not installed)."""
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` as plain JSON data: numpy scalars and arrays, tuples, paths and dataclasses converted,
+    every non-finite float replaced by ``None``."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, (str, bool, int)):
+        return obj
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return json_safe(dataclasses.asdict(obj))
+    tolist = getattr(obj, "tolist", None)  # numpy arrays and scalars
+    if callable(tolist):
+        return json_safe(tolist())
+    raise TypeError(f"not JSON serializable: {type(obj).__name__}")
+
+
+def dumps(obj: Any, **kwargs) -> str:
+    """Strict JSON text of ``obj`` (:func:`json_safe`; ``allow_nan=False`` guards the result)."""
+    return json.dumps(json_safe(obj), indent=2, allow_nan=False, **kwargs)
+
+
+def write_json(path: Path, obj: Any, **kwargs) -> Path:
+    """Write :func:`dumps` of ``obj`` to ``path`` (parents created); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(dumps(obj, **kwargs))
+    return path
+
+
+def manifest(command: list[str] | None = None, **fields) -> dict:
+    """What reproduces a result: the command line, ``fields`` (the inputs), versions and git state."""
+    return {"command": list(command) if command is not None else ["visloss", *sys.argv[1:]], **fields,
+            "versions": versions(), "git": git_state()}
+
+
+def median_time(fn: Callable[[], Any], repeat: int, rounds: int = 5) -> float:
+    """Median seconds per call of ``fn`` over ``rounds`` rounds of ``repeat`` calls."""
+    timings = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        timings.append((time.perf_counter() - t0) / repeat)
+    timings.sort()
+    mid = len(timings) // 2
+    return timings[mid] if len(timings) % 2 else 0.5 * (timings[mid - 1] + timings[mid])
