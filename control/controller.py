@@ -123,67 +123,103 @@ class SwitchingController:
         return ControllerState()
 
     def command(self, state: ControllerState, sensors: SensorInput, dt: float) -> tuple[ControlOutput, ControllerState]:
-        """Velocity to apply over the next period, and the updated state."""
-        p, est = self.params, self.estimator
-        meas = Measurement(s=sensors.s, visible=sensors.visible, z=sensors.depth)
-        if state.estimate is None:
-            if not np.all(sensors.visible):
-                raise ValueError("every landmark point must be visible at the start of the task (the paper's first hypothesis)")
-            estimate = est.reset(meas)
-        elif np.any(sensors.visible):
-            estimate = est.update(state.estimate, meas)
-        else:
-            estimate = state.estimate
+        """Velocity to apply over the next period, and the updated state (eq. 14 of eqs. 9 and 13)."""
+        estimate = self._estimate(state.estimate, sensors)
         n = self.z_star.size
         s_tilde, z_tilde = estimate.psi[: 2 * n], estimate.psi[2 * n :]
         available = bool(np.all(sensors.visible))
-        theta = sensors.theta
-
-        # eq. (9): total or partial loss forces mu_occ = 1
-        raw_occ = mu_occ_raw(sensors.d_occ, p.occlusion) if available else 1.0
-        held_occ = hold_and_release(state.mu_occ, raw_occ, available and sensors.d_occ > p.occlusion.plus, dt, p.tau_release)
+        held_occ = self._occlusion_risk(state.mu_occ, sensors, available, dt)
         m_occ = held_occ.value
-        q_est = visual_servoing_velocity(s_tilde, self.s_star, self.L_star_pinv, theta, self.geometry, p.lambda_vs)
-        q_meas = (visual_servoing_velocity(sensors.s, self.s_star, self.L_star_pinv, theta, self.geometry, p.lambda_vs)
-                  if available else q_est)
-        q_vs = blend_visual_servoing(q_meas, q_est, m_occ)
-
-        # eqs. (10)-(13)
-        env = p.collision
-        near = math.isfinite(sensors.d_coll) and sensors.d_coll < env.plus
-        sense = state.sense
-        q_coll, guarded = np.zeros(3), False
-        if near:
-            if sense == 0:
-                sense = self._choose_sense(sensors.alpha, theta)
-            F = repulsive_force(sensors.d_coll, env.plus, p.k1, p.k2)
-            beta = force_direction(sensors.alpha, sensors.d_coll, env.zero, sense)
-            # Saturate the base first, so that the pan law compensates what the base will really do.
-            q_mb = scale_to_limits(base_avoidance_velocity(F, beta, p.kv, p.kw, self.geometry.Dx), p.limits[:2])
-            z_gc = float(np.mean(z_tilde))
-            pan_est, g1 = pan_tracking_velocity(float(s_tilde[1::2].mean()), self.Y_gc_star, z_gc, q_mb, theta,
-                                                self.geometry, self.f, p.lambda_gc, p.pan_guard)
-            pan_meas, g2 = (pan_tracking_velocity(float(sensors.s[1::2].mean()), self.Y_gc_star, z_gc, q_mb, theta,
-                                                  self.geometry, self.f, p.lambda_gc, p.pan_guard)
-                            if available else (pan_est, g1))
-            guarded = g1 or g2
-            q_coll = avoidance_velocity(q_mb[0], q_mb[1], pan_meas, pan_est, m_occ)
-        raw_coll = mu_coll_raw(sensors.d_coll, env) if math.isfinite(sensors.d_coll) else 0.0
-        # Release once outside xi_0 with the landmark (where the camera looks) on the far side of the
-        # obstacle's normal: the obstacle no longer stands between the robot and its goal.
-        clear = near and math.cos(theta - (sensors.alpha + math.pi / 2)) >= p.release_cos
-        release = (not near) or (sensors.d_coll >= env.zero and clear)
-        held_coll = hold_and_release(state.mu_coll, raw_coll, release, dt, p.tau_release)
+        q_vs = self._visual_servoing(s_tilde, sensors, available, m_occ)
+        near = math.isfinite(sensors.d_coll) and sensors.d_coll < self.params.collision.plus
+        q_coll, guarded, sense = ((np.zeros(3), False, state.sense) if not near else
+                                  self._avoidance(s_tilde, z_tilde, sensors, available, m_occ, state.sense))
+        held_coll = self._collision_risk(state.mu_coll, sensors, near, dt)
         if not held_coll.engaged and held_coll.value == 0.0:
-            sense = 0
-        m_coll = held_coll.value
-
-        q = (1.0 - m_coll) * q_vs + m_coll * q_coll  # eq. (14)
-        command = scale_to_limits(q, p.limits)
-        out = ControlOutput(command, q, np.abs(q) > p.limits, m_coll, m_occ, q_vs, q_coll, guarded)
+            sense = 0  # the avoidance is over: the next one chooses its sense afresh
+        out = self._blend(q_vs, q_coll, held_coll.value, m_occ, guarded)
         return out, replace(state, estimate=estimate, mu_coll=held_coll, mu_occ=held_occ, sense=sense)
 
-    def propagate(self, state: ControllerState, qdot_measured, theta_measured: float, dt: float) -> ControllerState:
+    def _estimate(self, estimate: EstimatorState | None, sensors: SensorInput) -> EstimatorState:
+        """The estimate of ``psi = (s, z)`` after this period's measurement: reset, update or kept (Sec. II-D).
+
+        The controller owns the estimator's lifecycle: it resets it on the
+        first period (every point seen, the paper's first hypothesis),
+        updates it while any point is seen, and keeps the prediction alone
+        when none is.
+        """
+        meas = Measurement(s=sensors.s, visible=sensors.visible, z=sensors.depth)
+        if estimate is None:
+            if not np.all(sensors.visible):
+                raise ValueError("every landmark point must be visible at the start of the task (the paper's first hypothesis)")
+            return self.estimator.reset(meas)
+        if np.any(sensors.visible):
+            return self.estimator.update(estimate, meas)
+        return estimate
+
+    def _occlusion_risk(self, prev: HeldRisk, sensors: SensorInput, available: bool, dt: float) -> HeldRisk:
+        """``mu_occ`` (Sec. III-A), the weight of eq. (9), with the hold/release of Remark 2.
+
+        A total or partial loss of the features forces it to 1 (Sec. III-B).
+        """
+        p = self.params
+        raw = mu_occ_raw(sensors.d_occ, p.occlusion) if available else 1.0
+        return hold_and_release(prev, raw, available and sensors.d_occ > p.occlusion.plus, dt, p.tau_release)
+
+    def _visual_servoing(self, s_tilde: np.ndarray, sensors: SensorInput, available: bool, m_occ: float) -> np.ndarray:
+        """``qdot_VS = (1 - mu_occ) qdot_(s) + mu_occ qdot_(s~)``, eq. (9), from eq. (8) on measured and estimated features.
+
+        Without every feature measured, ``qdot_(s)`` cannot be computed and
+        ``qdot_(s~)`` stands in for it (``mu_occ`` is 1 then anyway).
+        """
+        p = self.params
+        q_est = visual_servoing_velocity(s_tilde, self.s_star, self.L_star_pinv, sensors.theta, self.geometry, p.lambda_vs)
+        q_meas = (visual_servoing_velocity(sensors.s, self.s_star, self.L_star_pinv, sensors.theta, self.geometry,
+                                           p.lambda_vs)
+                  if available else q_est)
+        return blend_visual_servoing(q_meas, q_est, m_occ)
+
+    def _avoidance(self, s_tilde: np.ndarray, z_tilde: np.ndarray, sensors: SensorInput, available: bool, m_occ: float,
+                   sense: int) -> tuple[np.ndarray, bool, int]:
+        """``qdot_coll``, eqs. (10)-(13): force and direction, base velocity (10), pan laws (11)/(12) blended by ``mu_occ`` (13).
+
+        ``sense`` is the rotation sense round the obstacle, 0 until this
+        avoidance has chosen one. Returns ``(q_coll, guarded, sense)``,
+        ``guarded`` when a pan law hit its guard against a vanishing
+        ``L_(Y_gc) J_varpi``.
+        """
+        p, theta = self.params, sensors.theta
+        if sense == 0:
+            sense = self._choose_sense(sensors.alpha, theta)
+        F = repulsive_force(sensors.d_coll, p.collision.plus, p.k1, p.k2)
+        beta = force_direction(sensors.alpha, sensors.d_coll, p.collision.zero, sense)
+        # Saturate the base first, so that the pan law compensates what the base will really do.
+        q_mb = scale_to_limits(base_avoidance_velocity(F, beta, p.kv, p.kw, self.geometry.Dx), p.limits[:2])
+        z_gc = float(np.mean(z_tilde))
+        pan_est, g1 = pan_tracking_velocity(float(s_tilde[1::2].mean()), self.Y_gc_star, z_gc, q_mb, theta,
+                                            self.geometry, self.f, p.lambda_gc, p.pan_guard)
+        pan_meas, g2 = (pan_tracking_velocity(float(sensors.s[1::2].mean()), self.Y_gc_star, z_gc, q_mb, theta,
+                                              self.geometry, self.f, p.lambda_gc, p.pan_guard)
+                        if available else (pan_est, g1))
+        return avoidance_velocity(q_mb[0], q_mb[1], pan_meas, pan_est, m_occ), g1 or g2, sense
+
+    def _collision_risk(self, prev: HeldRisk, sensors: SensorInput, near: bool, dt: float) -> HeldRisk:
+        """``mu_coll`` (Sec. III-A) with the hold/release of Remark 2."""
+        p, env = self.params, self.params.collision
+        raw = mu_coll_raw(sensors.d_coll, env) if math.isfinite(sensors.d_coll) else 0.0
+        # Release once outside xi_0 with the landmark (where the camera looks) on the far side of the
+        # obstacle's normal: the obstacle no longer stands between the robot and its goal.
+        clear = near and math.cos(sensors.theta - (sensors.alpha + math.pi / 2)) >= p.release_cos
+        release = (not near) or (sensors.d_coll >= env.zero and clear)
+        return hold_and_release(prev, raw, release, dt, p.tau_release)
+
+    def _blend(self, q_vs: np.ndarray, q_coll: np.ndarray, m_coll: float, m_occ: float, guarded: bool) -> ControlOutput:
+        """``qdot = (1 - mu_coll) qdot_VS + mu_coll qdot_coll``, eq. (14), scaled into the velocity limits."""
+        p = self.params
+        q = (1.0 - m_coll) * q_vs + m_coll * q_coll
+        return ControlOutput(scale_to_limits(q, p.limits), q, np.abs(q) > p.limits, m_coll, m_occ, q_vs, q_coll, guarded)
+
+    def predict(self, state: ControllerState, qdot_measured, theta_measured: float, dt: float) -> ControllerState:
         """Advance the estimate over the period with the encoders' velocities (eq. 5)."""
         return replace(state, estimate=self.estimator.predict(state.estimate, qdot_measured, theta_measured, dt))
 

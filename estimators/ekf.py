@@ -111,13 +111,16 @@ innovation squared in ``memory["nis"]`` (with its degrees of freedom
 ``memory["nis_dof"]``) for consistency checks.
 
 Consistency (exp-like, closed loop, depth learnt from 1.5 x the true start
-depth, hand occlusion, :func:`experiments.depth.consistency`): average NEES
+depth, hand occlusion, :func:`experiments.sim.depth.consistency`): average NEES
 over the loss 11.05 for 12 dof on seeds 0-49 (95 % interval [10.68, 13.40]),
 11.72 on seeds 100-149; average NIS 8.027 and 7.984 for 8 dof (intervals
 [7.9505, 8.0496]).
 """
 
 from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
 
 import math
 
@@ -428,8 +431,8 @@ class EKFEstimator(ExactEstimator):
         cov = self._checked_cov(state)
         psi1 = self.propagate(psi, qdot, theta, dt)
         d1 = self._depth_scale(psi1)
-        Q = self.process_noise(psi, qdot, theta, dt, qdot_history=state.memory.get("qdot_history", ()),
-                               seen=bool(state.memory.get("seen", False)))
+        memory = _memory(state)
+        Q = self.process_noise(psi, qdot, theta, dt, qdot_history=memory.qdot_history, seen=memory.seen)
         phi, P = self._to_filter(psi, cov)
         return psi, phi, P, psi1, Q * np.outer(d1, d1)
 
@@ -510,9 +513,8 @@ class EKFEstimator(ExactEstimator):
         lo, hi = sorted(self._depth_coordinate([self.min_depth, self.max_depth]))
         phi[2 * n :] = np.clip(phi[2 * n :], lo, hi)
         psi, cov = self._from_filter(phi, P)
-        memory = dict(state.memory)
         # seen: depth learnt from this update's features (none given), for the depth model error of predict
-        memory.update(nis=nis, nis_dof=int(dof), seen=bool(seen))
+        memory = dataclasses.replace(_memory(state), nis=float(nis), nis_dof=int(dof), seen=bool(seen))
         return state.replace(psi=psi, cov=cov, memory=memory)
 
 
@@ -567,12 +569,31 @@ class UKFEstimator(EKFEstimator):
         return self._finish(state, ukf.x, ukf.P, nis, idx.size, seen=measurement.z is None)
 
 
-def _remember(state: EstimatorState, qdot) -> dict:
-    memory = dict(state.memory)
-    history = tuple(memory.get("qdot_history", ())) + (np.array(qdot, dtype=float),)
-    memory["qdot_history"] = history[-DELAY_BASELINE_STEPS:]
-    memory["seen"] = False  # set again by the next update that sees a point
-    return memory
+@dataclass(frozen=True)
+class FilterMemory:
+    """What a filter carries between calls in ``EstimatorState.memory``.
+
+    qdot_history: the last measured velocities (newest last), for the delay term of ``Q``;
+    seen: the last update learnt depth from features (none given), for the depth model error;
+    nis, nis_dof: the last update's normalized innovation squared and its degrees of freedom
+    (``None`` and 0 before any update), for consistency checks.
+    """
+
+    qdot_history: tuple = ()
+    seen: bool = False
+    nis: float | None = None
+    nis_dof: int = 0
+
+
+def _memory(state: EstimatorState) -> FilterMemory:
+    # a state made by another estimator (or by hand) has no filter memory yet
+    return state.memory if isinstance(state.memory, FilterMemory) else FilterMemory()
+
+
+def _remember(state: EstimatorState, qdot) -> FilterMemory:
+    memory = _memory(state)
+    history = (memory.qdot_history + (np.array(qdot, dtype=float),))[-DELAY_BASELINE_STEPS:]
+    return dataclasses.replace(memory, qdot_history=history, seen=False)  # seen again by the next update
 
 
 def _symmetric(P) -> np.ndarray:

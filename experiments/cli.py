@@ -1,18 +1,26 @@
-"""The ``visloss`` command line."""
+"""The ``visloss`` command line: every command's arguments, and the ``run``, ``scenarios``, ``estimators``
+and ``study`` commands themselves (the others live in :mod:`experiments.studies`, imported when used:
+JAX, Dask and CasADi are slow to import)."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
+from pathlib import Path
+
+#: command -> module whose ``main(args)`` runs it
+COMMANDS = {
+    "validate": "experiments.studies.validate",
+    "bench": "experiments.studies.bench",
+    "sweep": "experiments.studies.sweep",
+    "sensitivity": "experiments.studies.sensitivity",
+    "compare": "experiments.studies.compare",
+}
+STUDIES = ("ts", "duration", "sources", "depth")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from experiments import bench_estimators
-
-    parser = argparse.ArgumentParser(prog="visloss", description="Visual features under total image loss (Folio & Cadenat, IROS 2008).")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _validate(sub) -> None:
     p = sub.add_parser("validate", help="every estimator against solve_ivp and the geometric ground truth")
     p.add_argument("--cases", type=int, default=200, help="number of seeded random cases (default 200)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random cases (default 0)")
@@ -21,11 +29,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="10 random cases, for a smoke test")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+
+def _bench(sub) -> None:
     p = sub.add_parser("bench", help="time per propagate, single and batched, next to solve_ivp")
-    bench_estimators.add_arguments(p)
+    p.add_argument("--batch", type=int, default=100_000, help="batch size B (default 1e5)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--estimators", nargs="+", help="names to time (default: all registered)")
+    p.add_argument("--quick", action="store_true", help="B = 2000 (or a short sweep), for a smoke test")
+    p.add_argument("--sweep", action="store_true", help="exact vs exact-jax point-steps/s for B = 1 .. 1e6")
 
-    sub.add_parser("estimators", help="list the registered estimators and their properties")
 
+def _run(sub) -> None:
     p = sub.add_parser("run", help="one closed-loop run of a scenario: log, metrics.json and figures")
     p.add_argument("scenario", help="a built-in scenario name (see `visloss scenarios`) or a TOML file")
     p.add_argument("--estimator", default="exact", help="registered estimator name (default exact)")
@@ -37,20 +51,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", action="store_true", help="also draw rendered frames with the detections (frames.png/pdf)")
     p.add_argument("--gif", action="store_true", help="also write an animated GIF of the rendered run (run.gif)")
 
-    sub.add_parser("scenarios", help="list the built-in scenarios")
 
+def _compare(sub) -> None:
     p = sub.add_parser("compare", help="every estimator in every scenario: summary tables, logs, figures, manifest")
     p.add_argument("--out", default="results/compare", help="results folder (default results/compare)")
     p.add_argument("--scenario", action="append", metavar="NAME_OR_PATH",
                    help="a built-in scenario or a TOML file; repeat for several (default: paper-sim and exp-like)")
     p.add_argument("--estimators", nargs="+", help="names to compare (default: every registered estimator)")
     p.add_argument("--seed", type=int, default=None, help="override every scenario's seed")
-    p.add_argument("--quick", action="store_true", help=f"at most {600} steps per run (what CI runs)")
+    p.add_argument("--quick", action="store_true", help="at most 600 steps per run (what CI runs)")
     p.add_argument("--measurement", choices=["geometric", "image"], default=None,
                    help="override every scenario's measurement (image: rendered frames through the pipeline)")
     p.add_argument("--replay", metavar="MANIFEST", help="rerun exactly what a manifest.json describes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+
+def _sweep(sub) -> None:
     p = sub.add_parser("sweep", help="a Monte Carlo campaign on Dask (`visloss sweep SPEC.toml`, `visloss sweep report DIR`)")
     p.add_argument("args", nargs="+", metavar="SPEC.toml | report DIR")
     p.add_argument("--out", default=None, help="sweep folder (default results/sweep-<name>)")
@@ -58,52 +74,133 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+
+def _sensitivity_and_study(sub) -> None:
     p = sub.add_parser("sensitivity", help="first-order ranking of the error sources of a scenario's loss (JAX)")
     p.add_argument("--scenario", default="exp-like", help="built-in name or TOML file (default exp-like)")
     p.add_argument("--out", default=None, help="output folder (default results/sensitivity-<scenario>)")
     p.add_argument("--quick", action="store_true", help="a 100-step window instead of 300")
 
     p = sub.add_parser("study", help="a study of the reconstruction: ts, duration, sources or depth (data + figure)")
-    p.add_argument("study", choices=["ts", "duration", "sources", "depth"])
+    p.add_argument("study", choices=STUDIES)
     p.add_argument("--out", default=None, help="output folder (default results/study-<name>)")
     p.add_argument("--estimators", nargs="+", help="names to study (default: every registered estimator)")
     p.add_argument("--quick", action="store_true", help="a reduced size (what CI runs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="visloss", description="Visual features under total image loss (Folio & Cadenat, IROS 2008).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _validate(sub)
+    _bench(sub)
+    sub.add_parser("estimators", help="list the registered estimators and their properties")
+    _run(sub)
+    sub.add_parser("scenarios", help="list the built-in scenarios")
+    _compare(sub)
+    _sweep(sub)
+    _sensitivity_and_study(sub)
     return parser
 
 
-#: command -> module whose ``main(args)`` runs it (imported only when used: JAX, Dask, CasADi are slow to import)
-COMMANDS = {
-    "validate": "experiments.validate",
-    "bench": "experiments.bench_estimators",
-    "sweep": "experiments.sweep",
-    "sensitivity": "experiments.sensitivity",
-    "study": "experiments.studies",
-    "compare": "experiments.compare",
-    "run": "experiments.run_cli",
-}
+def run_summary(m: dict) -> str:
+    """The lines ``visloss run`` prints from a run's ``metrics.json``."""
+    lines = [
+        f"{m['scenario']} with {m['estimator']} (seed {m['seed']}): "
+        f"{'success' if m['success'] else 'FAILED'} in {m['steps']} steps, "
+        f"final feature error {m['final_feature_error_px']:.3f} px, "
+        f"min clearance {m['min_clearance_m']:.3f} m{' (COLLIDED)' if m['collided'] else ''}",
+    ]
+    for w in m["loss_windows"]:
+        lines.append(
+            f"  loss at step {w['start_step']} for {w['length_steps']} steps: "
+            f"||s - s~|| max {w['max_s_error_px']:.3g} px, rms {w['rms_s_error_px']:.3g} px; "
+            f"||z - z~|| max {w['max_z_error_m']:.3g} m"
+        )
+    t = m["timing"]
+    lines.append(
+        f"  per step: simulator {t['simulator_us_per_step']:.0f} us, controller {t['controller_us_per_step']:.0f} us, "
+        f"estimator {t['estimator_us_per_step']:.0f} us"
+    )
+    return "\n".join(lines)
+
+
+def run_command(args) -> int:
+    """``visloss run SCENARIO --estimator NAME --out DIR``: one closed-loop run, written to disk."""
+    from experiments.sim import closed_loop, scenario as scenarios
+
+    sc = scenarios.load(args.scenario)
+    if args.measurement:
+        sc = scenarios.with_fields(sc, measurement=args.measurement)
+    out = Path(args.out or f"results/run-{sc.name}-{args.estimator}")
+    log = closed_loop.run(sc, args.estimator, seed=args.seed, progress=True)
+    m = closed_loop.save_run(log, sc, out)
+    if not args.no_figures:
+        from experiments.plots.runs import run_figures
+
+        run_figures(log, sc, out)
+    if args.frames or args.gif:
+        from experiments.plots import frames
+
+        if args.frames:
+            frames.frames_figure(sc, log, None, out / "frames")
+        if args.gif:
+            frames.animate(sc, log, out / "run.gif")
+    print(run_summary(m))
+    print(f"wrote {out}/")
+    return 0
+
+
+def study_command(args) -> int:
+    """``visloss study NAME``: run one study, print its rows, say where it wrote."""
+    out = Path(args.out or f"results/study-{args.study}")
+    if args.study == "depth":
+        from experiments.studies.depth import depth_study
+
+        data = depth_study(out, quick=args.quick)
+    else:
+        from experiments.studies import reconstruction
+
+        run = {"ts": reconstruction.ts_study, "duration": reconstruction.duration_study,
+               "sources": reconstruction.sources_study}[args.study]
+        data = run(out, names=args.estimators, quick=args.quick, progress=not args.no_progress)
+    rows = data["rows"]
+    print("  ".join(f"{k:>16}" for k in rows[0]))
+    for r in rows:
+        print("  ".join(f"{v:>16.4g}" if isinstance(v, float) else f"{v!s:>16}" for v in r.values()))
+    if "slopes" in data:
+        print("fitted slopes:", ", ".join(f"{k} {v:.2f}" if v is not None else f"{k} round-off" for k, v in data["slopes"].items()))
+    print(f"wrote {out}/")
+    return 0
+
+
+def scenarios_command(args) -> int:
+    from experiments.sim import scenario
+
+    for name in scenario.available():
+        print(f"{name:<12} {scenario.SCENARIO_DIR / (name + '.toml')}")
+    return 0
+
+
+def estimators_command(args) -> int:
+    import estimators
+    from estimators.base import order_label
+
+    for name in estimators.names():
+        props = estimators.spec(name).properties
+        flags = [k for k in ("batched", "differentiable", "provides_covariance", "learns_depth") if props[k]]
+        print(f"{name:<10} order={order_label(props):<9} {' '.join(flags)}")
+    return 0
+
+
+LOCAL = {"run": run_command, "study": study_command, "scenarios": scenarios_command, "estimators": estimators_command}
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in COMMANDS:
-        return importlib.import_module(COMMANDS[args.command]).main(args)
-    if args.command == "scenarios":
-        from experiments import scenario
-
-        for name in scenario.available():
-            print(f"{name:<12} {scenario.SCENARIO_DIR / (name + '.toml')}")
-        return 0
-    if args.command == "estimators":
-        import estimators
-        from estimators.base import order_label
-
-        for name in estimators.names():
-            props = estimators.spec(name).properties
-            flags = [k for k in ("batched", "differentiable", "provides_covariance", "learns_depth") if props[k]]
-            print(f"{name:<10} order={order_label(props):<9} {' '.join(flags)}")
-        return 0
-    return 2
+    if args.command in LOCAL:
+        return LOCAL[args.command](args)
+    return importlib.import_module(COMMANDS[args.command]).main(args)
 
 
 if __name__ == "__main__":

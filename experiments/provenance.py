@@ -82,6 +82,17 @@ def write_json(path: Path, obj: Any, **kwargs) -> Path:
     return path
 
 
+def read_json(path: Path, strict: bool = True) -> Any:
+    """The JSON data of ``path``; ``strict`` refuses the ``NaN``/``Infinity`` that no strict writer writes
+    (files of older versions may hold them: read those with ``strict=False``)."""
+
+    def refuse(name):
+        raise ValueError(f"{path}: {name} is not JSON (non-finite values are written as null)")
+
+    text = Path(path).read_text()
+    return json.loads(text, parse_constant=refuse) if strict else json.loads(text)
+
+
 def manifest(command: list[str] | None = None, **fields) -> dict:
     """What reproduces a result: the command line, ``fields`` (the inputs), versions and git state."""
     return {"command": list(command) if command is not None else ["visloss", *sys.argv[1:]], **fields,

@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 import estimators
-from experiments import cli, closed_loop
-from experiments import scenario as scenarios
-from experiments.closed_loop import RunLog
-from experiments.scenario import ScenarioError
+from experiments import cli
+from experiments.sim import closed_loop
+from experiments.sim import scenario as scenarios
+from experiments.sim.closed_loop import RunLog
+from experiments.sim.scenario import ScenarioError
 
 PAPER_TOML = scenarios.SCENARIO_DIR / "paper-sim.toml"
 PAPER_DATA = tomllib.loads(PAPER_TOML.read_text())

@@ -10,8 +10,9 @@ import math
 
 import pytest
 
-from experiments import cli, compare, studies
+from experiments import cli
 
+from experiments.studies import compare, reconstruction as studies
 pytestmark = pytest.mark.slow
 
 ROW_KEYS = {"scenario", "estimator", "max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m",

@@ -370,7 +370,7 @@ def test_controller_image_lost_uses_estimate():
     ctl = SwitchingController("exact", S_STAR, Z_STAR, G, 1.0, params)
     out0, state = ctl.command(ctl.initial_state(), _sensors(s0, z0, pan), dt)
     qdot = out0.command
-    state = ctl.propagate(state, qdot, pan, dt)
+    state = ctl.predict(state, qdot, pan, dt)
     psi_pred = estimators.create("exact", geometry=G, f=1.0).propagate(np.concatenate([s0, z0]), qdot, pan, dt)
     theta1 = pan + qdot[2] * dt
     n = z0.size
@@ -486,7 +486,7 @@ def _drive(ctl, steps=6, lost_from=3):
             sens = SensorInput(np.full(2 * n, np.nan), np.zeros(n, bool), None, math.inf, math.nan, 0.0, theta)
         out, state = ctl.command(state, sens, dt)
         cmds.append(out.command)
-        state = ctl.propagate(state, out.command, theta, dt)
+        state = ctl.predict(state, out.command, theta, dt)
         psi = flow.propagate(psi, out.command, theta, dt)
         theta += out.command[2] * dt
     return np.array(cmds), state, psi

@@ -567,7 +567,7 @@ def test_estimator_built_with_the_controllers_geometry_and_f():
     assert ctl.estimator.geometry == G2 and ctl.estimator.f == F2
     psi = np.concatenate([S_MEAS, Z_MEAS])
     qdot, theta = np.array([0.2, -0.3, 0.4]), 0.25
-    st = ctl.propagate(ControllerState(EstimatorState(psi)), qdot, theta, 0.1)
+    st = ctl.predict(ControllerState(EstimatorState(psi)), qdot, theta, 0.1)
     np.testing.assert_allclose(st.estimate.psi, robot.geometric_flow(psi, qdot, theta, 0.1, G2, F2), rtol=1e-9)
 
 

@@ -1,6 +1,6 @@
 """The ``ekf`` and ``ukf`` estimators (filterpy on the exact flow) and the scenario's ``depth`` option.
 
-Seeded; the closed-loop checks run reduced exp-like variants (see ``experiments/depth.py``).
+Seeded; the closed-loop checks run reduced exp-like variants (see ``experiments/sim/depth.py``).
 """
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ import pytest
 
 import estimators
 from estimators import EstimatorState, Measurement
-from experiments import closed_loop, depth as depth_study
-from experiments import scenario as scenarios
-from experiments.scenario import ScenarioError
+from experiments.sim import closed_loop, depth as depth_study
+from experiments.sim import scenario as scenarios
+from experiments.sim.scenario import ScenarioError
 
 from conftest import GEOMETRIES, make_estimator, random_case, rel_err
 
@@ -127,7 +127,7 @@ def test_update_uses_only_the_visible_points(name, rng):
     a = est.update(state, Measurement(s=s, visible=visible))
     b = est.update(state, Measurement(s=garbage, visible=visible))
     np.testing.assert_array_equal(a.psi, b.psi)
-    assert a.memory["nis_dof"] == 4
+    assert a.memory.nis_dof == 4
     feat = np.repeat(visible, 2)
     # the visible points move towards the measurement and become more certain
     assert np.all(np.abs(a.psi[:6][feat] - s[feat]) < np.abs(state.psi[:6][feat] - s[feat]))
@@ -204,8 +204,8 @@ def test_depth_model_error_only_after_a_learning_update(name):
     s = psi[:4]
     learnt = est.update(est.predict(est.reset(Measurement(s=s)), qdot, theta, dt), Measurement(s=s))
     given = est.update(est.predict(est.reset(Measurement(s=s, z=z)), qdot, theta, dt), Measurement(s=s, z=z))
-    assert learnt.memory["seen"] and not given.memory["seen"]
-    assert not est.predict(learnt, qdot, theta, dt).memory["seen"]  # a loss (no update) adds none
+    assert learnt.memory.seen and not given.memory.seen
+    assert not est.predict(learnt, qdot, theta, dt).memory.seen  # a loss (no update) adds none
 
 
 def test_prediction_covariance_is_the_same_in_either_parametrization(rng):
@@ -366,7 +366,6 @@ def test_depth_study_command_reduced(tmp_path):
     import json
 
     from experiments import cli
-
     assert cli.main(["study", "depth", "--quick", "--out", str(tmp_path)]) == 0
     for ext in ("json", "csv", "png", "pdf"):
         assert (tmp_path / f"depth.{ext}").stat().st_size > 0

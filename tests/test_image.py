@@ -1,7 +1,7 @@
 """The rendered camera image and the image processing of Fig. 5, against the geometric camera.
 
 References are the exact projections of :func:`robot.landmark.project` and silhouette
-columns worked out here from tangent angles and wall end points (as robot/vision.py
+columns worked out here from tangent angles and wall end points (as robot/sim/vision.py
 does, but recomputed, not called). Tolerances:
 
 - centroids, 0.1 px: discs are anti-aliased (coverage clip(R + 1/2 - d, 0, 1)) and their
@@ -20,14 +20,14 @@ import math
 import numpy as np
 import pytest
 
-from experiments import scenario as scenarios
-from experiments.closed_loop import run
+from experiments.sim import scenario as scenarios
+from experiments.sim.closed_loop import run
 from robot.camera import PinholeCamera
-from robot.image_pipeline import extract, observe_image
+from robot.sim.image_pipeline import extract, observe_image
 from robot.landmark import backproject, camera_coordinates, camera_frame, project
-from robot.render import RenderStyle, layout_of, render
-from robot.vision import CameraSensor, ImageFailure
-from robot.world import CircularObstacle, Wall, World, segment_blocked
+from robot.sim.render import RenderStyle, layout_of, render
+from robot.sim.vision import CameraSensor, ImageFailure
+from robot.sim.world import CircularObstacle, Wall, World, segment_blocked
 
 from conftest import SEED
 
@@ -347,7 +347,7 @@ def test_other_camera_size():
 
 
 def test_frames_figure_and_animation(paper_log, tmp_path):
-    from experiments.frames import animate, default_steps, frames_figure
+    from experiments.plots.frames import animate, default_steps, frames_figure
 
     steps = default_steps(paper_log)
     assert len(steps) >= 3

@@ -6,8 +6,9 @@ import json
 
 import pytest
 
-from experiments import cli, closed_loop, scenario as scenarios
+from experiments import cli
 
+from experiments.sim import closed_loop, scenario as scenarios
 pytestmark = pytest.mark.slow
 
 

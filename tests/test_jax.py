@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 import estimators
-from experiments import scenario as scenarios, sensitivity as sens
-from experiments.cases import random_cases, singular_cases
-from experiments.open_loop import ErrorSources, synthetic_motion
-from robot.encoders import EncoderModel
+from experiments.sim import scenario as scenarios
+from experiments.studies import sensitivity as sens
+from experiments.studies.cases import random_cases, singular_cases
+from experiments.sim.open_loop import ErrorSources, synthetic_motion
+from robot.sim.encoders import EncoderModel
 
 jax = pytest.importorskip("jax")
 
@@ -128,7 +129,6 @@ def test_first_order_band_matches_monte_carlo(setting):
 
 def test_sensitivity_command(tmp_path):
     from experiments import cli
-
     assert cli.main(["sensitivity", "--scenario", "exp-like", "--quick", "--out", str(tmp_path)]) == 0
     for name in ("sensitivity.json", "sensitivity.csv", "sensitivity.png", "sensitivity.pdf"):
         assert (tmp_path / name).is_file()

@@ -18,9 +18,9 @@ import pytest
 from robot.camera import PinholeCamera
 from robot.geometry import RobotGeometry
 from robot.landmark import Landmark
-from robot.sonar import SonarRing
-from robot.vision import CameraSensor, ImageFailure
-from robot.world import CircularObstacle, Wall, World
+from robot.sim.sonar import SonarRing
+from robot.sim.vision import CameraSensor, ImageFailure
+from robot.sim.world import CircularObstacle, Wall, World
 
 from conftest import SEED
 

@@ -12,8 +12,7 @@ import pytest
 pytest.importorskip("distributed")
 from dask.distributed import Client, LocalCluster  # noqa: E402
 
-from experiments import sweep  # noqa: E402
-
+from experiments.studies import sweep
 pytestmark = pytest.mark.slow
 
 SPEC = {

@@ -11,14 +11,14 @@ import math
 import numpy as np
 import pytest
 
-from experiments import scenario as scenarios
-from robot.encoders import EncoderModel, Encoders
+from experiments.sim import scenario as scenarios
+from robot.sim.encoders import EncoderModel, Encoders
 from robot.geometry import PAPER_SIM_GEOMETRY
 from robot.landmark import Landmark
-from robot.platform import PlatformLimits
-from robot.sonar import SonarRing
-from robot.vision import CameraSensor, ImageFailure
-from robot.world import CircularObstacle, Wall, World, cone_range, segment_blocked
+from robot.sim.platform import PlatformLimits
+from robot.sim.sonar import SonarRing
+from robot.sim.vision import CameraSensor, ImageFailure
+from robot.sim.world import CircularObstacle, Wall, World, cone_range, segment_blocked
 
 from conftest import SEED
 

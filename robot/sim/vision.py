@@ -2,7 +2,7 @@
 
 A point is seen when it lies in front of the camera, projects inside the
 sensor, and the segment from the camera to it crosses no obstacle at a
-height below the obstacle's top (:func:`robot.world.segment_blocked`).
+height below the obstacle's top (:func:`robot.sim.world.segment_blocked`).
 Scheduled image-processing failures (from step ``start`` for ``length``
 steps) make the whole image unavailable, as in Sec. III-E.
 
@@ -24,7 +24,7 @@ import numpy as np
 from robot.camera import PinholeCamera
 from robot.geometry import RobotGeometry
 from robot.landmark import Landmark, camera_coordinates, camera_frame
-from robot.world import CircularObstacle, Wall, World, segment_blocked
+from robot.sim.world import CircularObstacle, Wall, World, segment_blocked
 
 
 @dataclass(frozen=True)

@@ -25,27 +25,21 @@ bit-identical between reruns with the same seed.
 from __future__ import annotations
 
 import csv
-import json
-import math
-import platform
-import subprocess
 import sys
-from importlib import metadata
 from pathlib import Path
 
-import numpy as np
-
 import estimators as _estimators
-from experiments import closed_loop
-from experiments import scenario as scenarios
-from experiments.closed_loop import estimation_errors, loss_windows
+from experiments import provenance
+from experiments.sim import closed_loop
+from experiments.sim import scenario as scenarios
+from experiments.sim.metrics import pooled_stats, run_metrics
+from experiments.sim.runlog import RunLog
 
 DEFAULT_SCENARIOS = ("paper-sim", "exp-like")
 QUICK_MAX_STEPS = 600
 ROW_KEYS = ("scenario", "estimator", "max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m",
             "rms_z_error_m", "drift_px_per_s", "us_per_step", "success", "final_feature_error_px", "min_clearance_m",
             "collided", "steps", "loss_steps", "aborted")
-PACKAGES = ("numpy", "scipy", "casadi", "filterpy", "jax", "matplotlib", "tqdm", "visloss")
 
 
 def default_estimators() -> list[str]:
@@ -54,58 +48,14 @@ def default_estimators() -> list[str]:
     return names if "hold-last" in names else names + ["hold-last"]
 
 
-def row(log: closed_loop.RunLog, sc: scenarios.Scenario) -> dict:
-    """One summary row from a run (module docstring)."""
-    m = closed_loop.metrics(log, sc)
-    s_err, z_err = estimation_errors(log, sc.camera.camera.pixels_per_unit)
-    lost, since = [], []
-    for start, length in loss_windows(log["visible"]):
-        idx = np.arange(start, start + length)
-        lost.append(idx)
-        since.append(log["t"][idx] - log["t"][start])
-    out = {"scenario": sc.name, "estimator": log.estimator}
-    if lost:
-        idx, tt = np.concatenate(lost), np.concatenate(since)
-        se, ze = s_err[idx], z_err[idx]
-        slope = float(np.polyfit(tt, se, 1)[0]) if np.ptp(tt) > 0 else math.nan
-        out.update(max_s_error_px=float(se.max()), rms_s_error_px=float(np.sqrt(np.mean(se**2))),
-                   final_s_error_px=float(s_err[lost[-1][-1]]), max_z_error_m=float(ze.max()),
-                   rms_z_error_m=float(np.sqrt(np.mean(ze**2))), drift_px_per_s=slope, loss_steps=int(idx.size))
-    else:
-        out.update({k: math.nan for k in ("max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m",
-                                          "rms_z_error_m", "drift_px_per_s")}, loss_steps=0)
-    out.update(us_per_step=float(log.timing["estimator_us_per_step"]), success=m["success"],
-               final_feature_error_px=m["final_feature_error_px"], min_clearance_m=m["min_clearance_m"],
-               collided=m["collided"], steps=m["steps"], aborted=m["aborted"])
+def row(log: RunLog, sc: scenarios.Scenario) -> dict:
+    """One summary row from a run (module docstring): the pooled loss errors and the run's outcome."""
+    m = run_metrics(log, sc)
+    out = {"scenario": sc.name, "estimator": log.estimator, **pooled_stats(log, sc.camera.camera.pixels_per_unit),
+           "us_per_step": float(log.timing["estimator_us_per_step"])}
+    out.update({k: m[k] for k in ("success", "final_feature_error_px", "min_clearance_m", "collided", "steps",
+                                  "aborted")})
     return {k: out[k] for k in ROW_KEYS}
-
-
-def _json_value(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
-def git_state() -> dict:
-    """Commit and dirtiness of the checkout the package runs from (``None`` outside git)."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                                    capture_output=True, text=True, check=True).stdout.strip())
-        return {"commit": commit, "dirty": dirty}
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": None, "dirty": None}
-
-
-def versions() -> dict:
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for name in PACKAGES:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    return out
 
 
 def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick: bool = False,
@@ -139,24 +89,20 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
         logs[(sc.name, name)] = log
         rows.append(row(log, sc))
     write_summary(rows, out)
-    manifest = {
-        "command": argv if argv is not None else sys.argv,
-        "quick": quick,
-        "estimators": {n: dict(_estimators.spec(n).properties) for n in names},
-        "scenarios": [sc.source | {"seed": sc.seed, "max_steps": sc.max_steps} for sc in built],
-        "versions": versions(),
-        "git": git_state(),
-    }
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
-    from experiments.figures import comparison_figures
+    manifest = provenance.manifest(
+        argv if argv is not None else sys.argv, quick=quick,
+        estimators={n: dict(_estimators.spec(n).properties) for n in names},
+        scenarios=[sc.source | {"seed": sc.seed, "max_steps": sc.max_steps} for sc in built])
+    provenance.write_json(out / "manifest.json", manifest)
+    from experiments.plots.runs import comparison_figures
 
     comparison_figures(logs, built, rows, out)
     return rows
 
 
 def write_summary(rows: list[dict], out: Path) -> None:
-    clean = [{k: _json_value(v) for k, v in r.items()} for r in rows]
-    (out / "summary.json").write_text(json.dumps(clean, indent=2))
+    """``summary.json`` (strict JSON: a non-finite value is ``null``) and ``summary.csv`` (floats as ``repr``)."""
+    provenance.write_json(out / "summary.json", rows)
     with open(out / "summary.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(ROW_KEYS))
         writer.writeheader()
@@ -179,7 +125,7 @@ def format_table(rows: list[dict]) -> str:
 
 def main(args) -> int:
     if args.replay:
-        manifest = json.loads(Path(args.replay).read_text())
+        manifest = provenance.read_json(args.replay, strict=False)  # manifests of older versions too
         sources, names, quick = manifest["scenarios"], list(manifest["estimators"]), False
     else:
         paths = args.scenario or list(DEFAULT_SCENARIOS)

@@ -37,7 +37,7 @@ import numpy as np
 from robot.camera import PinholeCamera
 from robot.geometry import RobotGeometry
 from robot.landmark import Landmark, camera_coordinates, camera_frame
-from robot.world import CircularObstacle, Wall, World
+from robot.sim.world import CircularObstacle, Wall, World
 
 #: Class labels of a rendered pixel (before the discs are drawn).
 BACKGROUND, TARGET, OCCLUDER = 0, 1, 2

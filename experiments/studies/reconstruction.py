@@ -8,9 +8,7 @@
 - ``sources``: the loss-window error caused by each error source alone
   (feature noise, velocity noise, delay, drift, period jitter, calibration
   errors in ``D_x``, ``C_x``, ``C_y``, ``f``).
-- ``depth``: exp-like with each depth option (``oracle``, ``fixed``, ``ekf``)
-  for every estimator, the EKF's 3-sigma band, its depth convergence from a
-  50 % wrong guess and its NEES/NIS (:mod:`experiments.depth`).
+- ``depth``: in :mod:`experiments.studies.depth`.
 
 Each writes ``<name>.json`` and ``<name>.csv`` (the plotted data) and a
 figure (PNG and PDF) into ``--out``.
@@ -18,20 +16,18 @@ figure (PNG and PDF) into ``--out``.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
 
 import estimators as _estimators
-from experiments import closed_loop, scenario as scenarios
-from experiments.closed_loop import loss_windows
-from experiments.open_loop import ErrorSources, Motion, motion_from_log, reconstruct, synthetic_motion
-from experiments.plotting import pyplot as _pyplot, save_figure
-from experiments.scenario import Calibration
-from robot.encoders import EncoderModel
+from experiments.plots.style import estimator_color, pyplot as _pyplot
+from experiments.sim import scenario as scenarios
+from experiments.sim.open_loop import ErrorSources, Motion, loss_motion, reconstruct, synthetic_motion
+from experiments.sim.scenario import Calibration
+from experiments.studies._output import progress as _progress, write_study
+from robot.sim.encoders import EncoderModel
 
 STUDIES = ("ts", "duration", "sources", "depth")
 
@@ -39,34 +35,6 @@ STUDIES = ("ts", "duration", "sources", "depth")
 def _names(names):
     """Every registered estimator that reconstructs, plus hold-last for scale."""
     return names or _estimators.names()
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return None
-
-
-def _write(out: Path, stem: str, data: dict, rows: list[dict], fig) -> list[Path]:
-    """``stem.json`` (everything), ``stem.csv`` (the rows) and the figure as PNG and PDF."""
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [out / f"{stem}.json", out / f"{stem}.csv"]
-    paths[0].write_text(json.dumps(data, indent=2, default=_json_default))
-    with open(paths[1], "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    return paths + save_figure(fig, out, stem)
-
-
-def _progress(items, desc, enabled=True):
-    if not enabled:
-        return items
-    from tqdm import tqdm
-
-    return tqdm(items, desc=desc, leave=False)
 
 
 def ts_study(out: Path, names=None, quick: bool = False, progress: bool = True) -> dict:
@@ -90,28 +58,22 @@ def ts_study(out: Path, names=None, quick: bool = False, progress: bool = True) 
         T = [r["T_s"] for r in rows if r["estimator"] == name]
         e = [max(r["final_s_error_px"], 1e-16) for r in rows if r["estimator"] == name]
         slope = slopes[name]
-        ax.loglog(T, e, "o-", label=f"{name} (slope {slope:.2f})" if slope is not None else f"{name} (round-off)")
+        ax.loglog(T, e, "o-", color=estimator_color(name),
+                  label=f"{name} (slope {slope:.2f})" if slope is not None else f"{name} (round-off)")
     ax.set_xlabel("sampling period T_s [s]")
     ax.set_ylabel(f"||s - s~|| after {horizon:.0f} s of loss [px]")
     ax.set_title("Open-loop accuracy vs T_s (noise-free)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     data = {"horizon_s": horizon, "periods_s": periods, "slopes": slopes, "rows": rows}
-    _write(Path(out), "ts", data, rows, fig)
+    write_study(Path(out), "ts", data, rows, fig)
     return data
 
 
 def _exp_like_motion(duration: float) -> tuple[scenarios.Scenario, Motion]:
     """exp-like's own motion from its loss (the hand occlusion) onward, padded with rest to ``duration``."""
     sc = scenarios.load("exp-like")
-    log = closed_loop.run(sc, "exact")
-    windows = loss_windows(log["visible"])
-    start = windows[-1][0] if windows else 0
-    K = int(round(duration / sc.sample_period))
-    motion = motion_from_log(log, start, K, sc.sample_period)
-    if motion.qdot.shape[0] < K:
-        motion = dataclasses.replace(motion, qdot=np.vstack([motion.qdot, np.zeros((K - motion.qdot.shape[0], 3))]))
-    return sc, motion
+    return sc, loss_motion(sc, int(round(duration / sc.sample_period)), pad=True)
 
 
 def duration_study(out: Path, names=None, quick: bool = False, progress: bool = True, draws: int | None = None) -> dict:
@@ -133,7 +95,7 @@ def duration_study(out: Path, names=None, quick: bool = False, progress: bool = 
     for name in _names(names):
         r = [x for x in rows if x["estimator"] == name]
         d = [x["duration_s"] for x in r]
-        (line,) = ax.loglog(d, [x["p50_s_error_px"] for x in r], "o-", label=name)
+        (line,) = ax.loglog(d, [x["p50_s_error_px"] for x in r], "o-", label=name, color=estimator_color(name))
         ax.fill_between(d, [x["p50_s_error_px"] for x in r], [x["p95_s_error_px"] for x in r], color=line.get_color(), alpha=0.15)
     ax.set_xlabel("occlusion duration [s]")
     ax.set_ylabel("||s - s~|| at its end [px] (median, band to 95th pct.)")
@@ -141,7 +103,7 @@ def duration_study(out: Path, names=None, quick: bool = False, progress: bool = 
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     data = {"draws": draws, "durations_s": durations, "sources": dataclasses.asdict(sources), "rows": rows}
-    _write(Path(out), "duration", data, rows, fig)
+    write_study(Path(out), "duration", data, rows, fig)
     return data
 
 
@@ -183,7 +145,7 @@ def sources_study(out: Path, names=None, quick: bool = False, progress: bool = T
     x = np.arange(len(labels))
     for j, name in enumerate(names):
         vals = [next(r["rms_s_error_px"] for r in rows if r["estimator"] == name and r["source"] == lab) for lab in labels]
-        ax.bar(x + j * width, np.maximum(vals, 1e-16), width, label=name)
+        ax.bar(x + j * width, np.maximum(vals, 1e-16), width, label=name, color=estimator_color(name))
     ax.set_xticks(x + width * (len(names) - 1) / 2, labels, rotation=30, ha="right")
     ax.set_yscale("log")
     ax.set_ylabel(f"RMS ||s - s~|| over a {duration:.0f} s loss [px]")
@@ -191,25 +153,5 @@ def sources_study(out: Path, names=None, quick: bool = False, progress: bool = T
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=7, ncol=3)
     data = {"duration_s": duration, "draws": draws, "rows": rows}
-    _write(Path(out), "sources", data, rows, fig)
+    write_study(Path(out), "sources", data, rows, fig)
     return data
-
-
-def main(args) -> int:
-    out = Path(args.out or f"results/study-{args.study}")
-    if args.study == "depth":
-        from experiments.depth import depth_study
-
-        data = depth_study(out, quick=args.quick)
-    else:
-        run = {"ts": ts_study, "duration": duration_study, "sources": sources_study}[args.study]
-        data = run(out, names=args.estimators, quick=args.quick, progress=not args.no_progress)
-    rows = data["rows"]
-    keys = list(rows[0])
-    print("  ".join(f"{k:>16}" for k in keys))
-    for r in rows:
-        print("  ".join(f"{v:>16.4g}" if isinstance(v, float) else f"{v!s:>16}" for v in r.values()))
-    if "slopes" in data:
-        print("fitted slopes:", ", ".join(f"{k} {v:.2f}" if v is not None else f"{k} round-off" for k, v in data["slopes"].items()))
-    print(f"wrote {out}/")
-    return 0

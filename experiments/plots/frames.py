@@ -7,7 +7,7 @@ projections (small circles) and the occluder borders (vertical lines: solid
 for those in the rows of the landmark, which ``d_occ`` uses, dashed for the
 others). :func:`animate` writes the same overlay as an animated GIF.
 
-The frames are re-rendered from the logged poses (:func:`robot.render.render`);
+The frames are re-rendered from the logged poses (:func:`robot.sim.render.render`);
 the discs are associated with the points by the logged true features. Steps
 of a scheduled image-processing failure are drawn, marked as failed: the
 controller got nothing from them.
@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.closed_loop import RunLog, loss_windows
-from experiments.scenario import Scenario
-from robot.image_pipeline import ImageMeasurement, extract
-from robot.render import layout_of, render
+from experiments.sim.closed_loop import RunLog, loss_windows
+from experiments.sim.scenario import Scenario
+from robot.sim.image_pipeline import ImageMeasurement, extract
+from robot.sim.render import layout_of, render
 
 
 def default_steps(log: RunLog) -> list[int]:

@@ -1,6 +1,6 @@
 """Benchmark: closed-loop runs per second of ``visloss sweep`` with 1 and 2 workers, and the parallel efficiency.
 
-``python -m experiments.bench_sweep [--runs N]``. Each measurement is a fresh
+``python -m experiments.studies.bench_sweep [--runs N]``. Each measurement is a fresh
 sweep folder (nothing to resume) on a fresh LocalCluster; cluster start-up and
 a warm-up run on each worker (its imports) are timed apart. Run it on an otherwise idle machine.
 """
@@ -12,9 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from experiments import sweep
-
-
+from experiments.studies import sweep
 def spec(runs: int) -> dict:
     return {"name": "bench", "scenario": "paper-sim", "estimators": ["exact"], "seeds": runs, "runs_per_task": 2,
             "max_steps": 400}

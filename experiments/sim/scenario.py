@@ -9,14 +9,14 @@ depths come from while the landmark is seen, hence at the start of a loss:
 ``"fixed"``, the user's guess ``depth_guess`` (m) for every point;
 ``"ekf"``, the running estimate of a companion EKF that starts from
 ``depth_guess`` and learns the depth from the features while the robot
-moves, see :mod:`experiments.depth`), ``depth_guess`` (m, > 0; required by
+moves, see :mod:`experiments.sim.depth`), ``depth_guess`` (m, > 0; required by
 ``"fixed"`` and ``"ekf"``), and the tables ``[robot]``,
 ``[camera]``, ``[landmark]``, ``[start]``, ``[goal]``, ``[sonar]``,
 ``[encoders]``, ``[control]``, ``[calibration]`` (errors of the model the
 controller and estimator use: ``Dx``, ``Cx``, ``Cy``, ``f`` offsets),
 ``measurement`` (``"geometric"``: exact projections with optional Gaussian
 noise; ``"image"``: rendered 640x480 frames through the image-processing
-pipeline of Fig. 5, :mod:`robot.image_pipeline`),
+pipeline of Fig. 5, :mod:`robot.sim.image_pipeline`),
 ``[hand_occlusion]`` (``delay_steps``: the landmark is hidden from that many
 steps after the control starts switching back from the avoidance,
 ``mu_coll`` falling below 0.5, until the run ends, as in Fig. 6) and
@@ -43,15 +43,15 @@ import numpy as np
 from control.controller import ControlParams
 from control.risk import Envelopes
 from robot.camera import PinholeCamera
-from robot.encoders import EncoderModel
+from robot.sim.encoders import EncoderModel
 from robot.geometry import RobotGeometry
 from robot.landmark import Landmark, camera_coordinates
-from robot.platform import PlatformLimits
-from robot.sonar import SonarRing
-from robot.vision import CameraSensor, ImageFailure
-from robot.world import CircularObstacle, Wall, World
+from robot.sim.platform import PlatformLimits
+from robot.sim.sonar import SonarRing
+from robot.sim.vision import CameraSensor, ImageFailure
+from robot.sim.world import CircularObstacle, Wall, World
 
-SCENARIO_DIR = Path(__file__).parent / "scenarios"
+SCENARIO_DIR = Path(__file__).parent.parent / "scenarios"
 MEASUREMENTS = ("geometric", "image")
 DEPTH_SOURCES = ("oracle", "fixed", "ekf")
 
@@ -68,6 +68,11 @@ class Calibration:
     Cx: float = 0.0
     Cy: float = 0.0
     f: float = 0.0
+
+    def apply(self, geometry: RobotGeometry, f: float) -> tuple[RobotGeometry, float]:
+        """The geometry and focal length a robot with these errors believes: the truth plus the offsets."""
+        g = dataclasses.replace(geometry, Dx=geometry.Dx + self.Dx, Cx=geometry.Cx + self.Cx, Cy=geometry.Cy + self.Cy)
+        return g, f + self.f
 
 
 @dataclass(frozen=True)
@@ -111,9 +116,7 @@ class Scenario:
 
     def model_geometry(self) -> tuple[RobotGeometry, float]:
         """Geometry and focal length the controller and estimator believe (truth + calibration errors)."""
-        c = self.calibration
-        g = dataclasses.replace(self.geometry, Dx=self.geometry.Dx + c.Dx, Cx=self.geometry.Cx + c.Cx, Cy=self.geometry.Cy + c.Cy)
-        return g, self.f + c.f
+        return self.calibration.apply(self.geometry, self.f)
 
     @property
     def f(self) -> float:

@@ -10,17 +10,15 @@ per ``propagate``. Exits non-zero if ``exact`` is off by more than 1e-9.
 
 from __future__ import annotations
 
-import json
-import time
 from dataclasses import dataclass, asdict
 from pathlib import Path
 
 import numpy as np
 
 import estimators
-from experiments.cases import Case, random_cases, random_state, relative_error, singular_cases
+from experiments import provenance
+from experiments.studies.cases import Case, random_cases, random_state, relative_error, singular_cases
 from robot import geometric_flow
-
 EXACT_TOLERANCE = 1e-9
 _ORDER_REFINEMENTS = (1, 2, 4, 8, 16)
 
@@ -62,13 +60,7 @@ def fitted_order(name: str, seed: int = 0) -> tuple[float | None, list[tuple[int
 
 def time_per_step(est, case: Case, repeat: int = 200) -> float:
     """Median microseconds per one-sample ``propagate`` (5 batches of ``repeat`` calls)."""
-    timings = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for _ in range(repeat):
-            est.propagate(case.psi, case.qdot, case.theta, case.dt)
-        timings.append((time.perf_counter() - t0) / repeat)
-    return float(np.median(timings) * 1e6)
+    return 1e6 * provenance.median_time(lambda: est.propagate(case.psi, case.qdot, case.theta, case.dt), repeat)
 
 
 def validate(names: list[str], count: int, seed: int, progress: bool = True) -> tuple[list[ValidationRow], dict]:
@@ -116,12 +108,12 @@ def format_table(rows: list[ValidationRow]) -> str:
 
 
 def write_results(rows: list[ValidationRow], orders: dict, out: Path, config: dict) -> list[Path]:
-    from experiments.plotting import pyplot, save_figure
+    from experiments.plots.style import pyplot, save_figure
 
     plt = pyplot()
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "validate.json", out / "validate.csv"]
-    paths[0].write_text(json.dumps({"config": config, "rows": [asdict(r) for r in rows], "convergence": orders}, indent=2))
+    provenance.write_json(paths[0], {"config": config, "rows": [asdict(r) for r in rows], "convergence": orders})
     keys = list(asdict(rows[0]))
     lines = [",".join(keys)] + [",".join(str(asdict(r)[k]) for k in keys) for r in rows]
     paths[1].write_text("\n".join(lines) + "\n")

@@ -18,7 +18,7 @@ explicit ``[[cells]]`` list) and a number of seeds::
 
 Override keys are dotted paths into the scenario file (``"encoders.drift"``,
 ``"sample_period_jitter"``, ``"failures.0.length_steps"``). Every cell is
-built and checked (:func:`experiments.scenario.from_dict`) before anything runs.
+built and checked (:func:`experiments.sim.scenario.from_dict`) before anything runs.
 
 A *cell* is one parameter set x one estimator x one batch of seeds. Each
 finished cell is written by the client, atomically (temporary file, then
@@ -46,8 +46,8 @@ from typing import Any
 
 import numpy as np
 
-from experiments import scenario as scenarios
-
+from experiments import provenance
+from experiments.sim import scenario as scenarios
 SPEC_FIELDS = {"name": str, "scenario": str, "estimators": list, "seeds": int, "seed_base": int,
                "runs_per_task": int, "max_steps": int, "grid": dict, "cells": list}
 METRICS = ("max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m", "rms_z_error_m", "drift_px_per_s",
@@ -168,8 +168,8 @@ def plan(spec: dict) -> list[Cell]:
 
 def run_cell(scenario_doc: dict, estimator: str, seeds: tuple[int, ...], overrides: tuple, key: str) -> list[dict]:
     """The runs of one cell (a Dask task): one tidy row per seed."""
-    from experiments import closed_loop
-    from experiments.compare import row
+    from experiments.sim import closed_loop
+    from experiments.studies.compare import row
 
     sc = scenarios.from_dict(scenario_doc)
     rows = []
@@ -251,7 +251,7 @@ def run_sweep(spec: dict, out: Path, scheduler: str | None = None, workers: int 
     out = Path(out)
     cells = plan(spec)  # everything is checked before anything runs
     out.mkdir(parents=True, exist_ok=True)
-    (out / "spec.json").write_text(json.dumps(spec, indent=2, sort_keys=True))
+    provenance.write_json(out / "spec.json", spec, sort_keys=True)
     todo = [c for c in cells if not cell_is_complete(out, c)]
     skipped = len(cells) - len(todo)
     if max_cells is not None:
@@ -297,12 +297,9 @@ def run_sweep(spec: dict, out: Path, scheduler: str | None = None, workers: int 
 
 
 def _write_manifest(out: Path, spec: dict, cells: list[Cell]) -> None:
-    from experiments.compare import git_state, versions
-
-    manifest = {"spec": spec, "cells": [{"key": c.key, "estimator": c.estimator, "seeds": list(c.seeds),
-                                          "overrides": [list(o) for o in c.overrides]} for c in cells],
-                "versions": versions(), "git": git_state()}
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    cells = [{"key": c.key, "estimator": c.estimator, "seeds": list(c.seeds), "overrides": [list(o) for o in c.overrides]}
+             for c in cells]
+    provenance.write_json(out / "manifest.json", provenance.manifest(spec=spec, cells=cells))
 
 
 def table(out: Path):
@@ -324,7 +321,7 @@ def table(out: Path):
 
 def report(out: Path) -> list[Path]:
     """Aggregated table (CSV) and figures: per estimator, error vs occlusion duration and vs each parameter."""
-    from experiments.plotting import pyplot, save_figure
+    from experiments.plots.style import pyplot, save_figure
 
     plt = pyplot()
     out = Path(out)

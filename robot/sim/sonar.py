@@ -2,7 +2,7 @@
 
 Each sensor sits on the robot's surface at bearing ``2 pi k / 16`` from the
 heading and returns the distance to the nearest obstacle point inside its
-beam cone (the first echo, :func:`robot.world.cone_range`), or ``inf``
+beam cone (the first echo, :func:`robot.sim.world.cone_range`), or ``inf``
 beyond ``max_range``. From the readings:
 
 - ``d_coll``: the shortest range (distance from the robot's surface);
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot.world import World, cone_range
+from robot.sim.world import World, cone_range
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 Side by side in one run, with ``scipy.integrate.solve_ivp`` per period (the
 tool a user would otherwise reach for) at rtol = atol = 1e-10, and each
 method's accuracy against the geometric ground truth. Run it as
-``visloss bench`` or ``python -m experiments.bench_estimators``.
+``visloss bench`` or ``python -m experiments.studies.bench``.
 
 Timings are medians of repeated runs; on a shared machine treat them as
 orders of magnitude and compare ratios within one run.
@@ -11,28 +11,16 @@ orders of magnitude and compare ratios within one run.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
 import estimators
-from experiments.cases import random_state, relative_error
+from experiments import provenance
+from experiments.studies.cases import random_state, relative_error
 from robot import geometric_flow
-
 N_POINTS = 9
 DT = 0.05
-
-
-def _median_time(fn, repeat: int, rounds: int = 5) -> float:
-    """Median seconds per call of ``fn`` over ``rounds`` rounds of ``repeat`` calls."""
-    timings = []
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(repeat):
-            fn()
-        timings.append((time.perf_counter() - t0) / repeat)
-    return float(np.median(timings))
 
 
 def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None) -> list[dict]:
@@ -52,12 +40,12 @@ def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None) -> 
     ]
     rows = []
     for label, est in contenders:
-        single = _median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=20)
+        single = provenance.median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=20)
         repeat = max(1, min(2000, int(0.05 / single)))
-        single = _median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=repeat)
+        single = provenance.median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=repeat)
         # Slow methods are timed on a smaller batch (stated in the table): per-sample cost is what matters.
         B = batch if single < 20e-6 else min(batch, 2000)
-        batched = _median_time(lambda: est.propagate(P[:B], Q[:B], TH[:B], DT), repeat=1, rounds=3) / B
+        batched = provenance.median_time(lambda: est.propagate(P[:B], Q[:B], TH[:B], DT), repeat=1, rounds=3) / B
         err = relative_error(est.propagate(psi, qdot, theta, DT), truth)
         rows.append({"estimator": label, "us_single": single * 1e6, "ns_per_sample": batched * 1e9, "B": B,
                      "point_steps_per_s": N_POINTS / batched, "error": err})
@@ -110,16 +98,16 @@ def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int
         TH = rng.uniform(-1.2, 1.2, B)
         rounds = 3 if B >= 100_000 else 5
         repeat = max(1, 20_000 // B)
-        t_np = _median_time(lambda: exact.propagate(P, Q, TH, DT), repeat, rounds)
+        t_np = provenance.median_time(lambda: exact.propagate(P, Q, TH, DT), repeat, rounds)
         t0 = time.perf_counter()
         ejax.propagate(P, Q, TH, DT)
         first = time.perf_counter() - t0
-        t_jx = _median_time(lambda: ejax.propagate(P, Q, TH, DT), repeat, rounds)
+        t_jx = provenance.median_time(lambda: ejax.propagate(P, Q, TH, DT), repeat, rounds)
         with jax.enable_x64(True):
             args = (jnp.asarray(P), jnp.asarray(Q), jnp.asarray(TH), jnp.full(B, DT), (g.Dx, g.Cx, g.Cy, exact.f))
             kernel = batched_kernel()
             jax.block_until_ready(kernel(*args))
-            t_k = _median_time(lambda: jax.block_until_ready(kernel(*args)), repeat, rounds)
+            t_k = provenance.median_time(lambda: jax.block_until_ready(kernel(*args)), repeat, rounds)
         rows.append({"B": B, "numpy": B * N_POINTS / t_np, "jax_interface": B * N_POINTS / t_jx,
                      "jax_kernel": B * N_POINTS / t_k, "compile_s": max(first - t_jx, 0.0)})
     return rows
@@ -134,11 +122,8 @@ def sweep_report(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(args=None) -> int:
-    if args is None or isinstance(args, list):
-        parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-        add_arguments(parser)
-        args = parser.parse_args(args)
+def main(args) -> int:
+    """``visloss bench`` (arguments in :mod:`experiments.cli`)."""
     if args.sweep:
         sizes = (1, 100, 10_000) if args.quick else (1, 10, 100, 1_000, 10_000, 100_000, 1_000_000)
         print(sweep_report(batch_sweep(sizes, seed=args.seed)))
@@ -146,15 +131,3 @@ def main(args=None) -> int:
     batch = 2000 if args.quick else args.batch
     print(report(run(batch=batch, seed=args.seed, names=args.estimators)))
     return 0
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--batch", type=int, default=100_000, help="batch size B (default 1e5)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--estimators", nargs="+", help="names to time (default: all registered)")
-    parser.add_argument("--quick", action="store_true", help="B = 2000 (or a short sweep), for a smoke test")
-    parser.add_argument("--sweep", action="store_true", help="exact vs exact-jax point-steps/s for B = 1 .. 1e6")
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -25,16 +25,15 @@ compares it with a seeded Monte Carlo of the true error.
 from __future__ import annotations
 
 import csv
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from experiments import closed_loop, scenario as scenarios
-from experiments.closed_loop import loss_windows
-from experiments.open_loop import ErrorSources, Motion, motion_from_log, reconstruct
-from robot.landmark import camera_coordinates
+from experiments import provenance
+from experiments.sim import scenario as scenarios
+from experiments.sim.open_loop import ErrorSources, Motion, loss_motion, reconstruct
+from robot.landmark import join_psi, project
 from robot.kinematics import move
 
 
@@ -61,15 +60,10 @@ class Jacobians:
 
 def true_trajectory(scenario: scenarios.Scenario, motion: Motion):
     """Initial ``psi_0``, the pan angles at each period's start and the true ``psi_1..m`` (noise-free)."""
-    g, f = scenario.geometry, scenario.f
-    pts = scenario.landmark.points
     pose, theta = motion.pose0.astype(float), float(motion.theta0)
 
     def psi_of(pose, theta):
-        cam = camera_coordinates(pts, pose, theta, g)
-        s = np.empty(2 * pts.shape[0])
-        s[0::2], s[1::2] = f * cam[:, 0] / cam[:, 2], f * cam[:, 1] / cam[:, 2]
-        return np.concatenate([s, cam[:, 2]])
+        return join_psi(*project(scenario.landmark.points, pose, theta, scenario.geometry, scenario.f))
 
     psi0, thetas, traj = psi_of(pose, theta), [], []
     for q in motion.qdot:
@@ -148,14 +142,11 @@ def validate_against_monte_carlo(scenario, motion: Motion, sources: ErrorSources
 
 def scenario_motion(scenario: scenarios.Scenario, max_steps: int = 300) -> Motion:
     """The scenario's own motion over its last loss window (from a closed-loop run with ``exact``)."""
-    log = closed_loop.run(scenario, "exact")
-    windows = loss_windows(log["visible"])
-    start, length = windows[-1] if windows else (0, log.steps)
-    return motion_from_log(log, start, min(length, max_steps), scenario.sample_period)
+    return loss_motion(scenario, max_steps)
 
 
 def main(args) -> int:
-    from experiments.plotting import pyplot, save_figure
+    from experiments.plots.style import pyplot, save_figure
 
     plt = pyplot()
     sc = scenarios.load(args.scenario)
@@ -168,9 +159,9 @@ def main(args) -> int:
     final = {k: float(v[-1]) for k, v in c.items()}
     ranking = sorted(final, key=final.get, reverse=True)
     rows = [{"source": k, "final_px": final[k], "rms_px": float(np.sqrt(np.mean(c[k] ** 2)))} for k in ranking]
-    (out / "sensitivity.json").write_text(json.dumps(
-        {"scenario": sc.name, "loss_steps": int(motion.qdot.shape[0]), "T_s": motion.T, "ranking": rows,
-         "t": t.tolist(), "contributions_px": {k: v.tolist() for k, v in c.items()}}, indent=2))
+    provenance.write_json(out / "sensitivity.json",
+                          {"scenario": sc.name, "loss_steps": int(motion.qdot.shape[0]), "T_s": motion.T,
+                           "ranking": rows, "t": t, "contributions_px": c})
     with open(out / "sensitivity.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["t"] + list(c))

@@ -18,9 +18,11 @@ import numpy as np
 
 import estimators as _estimators
 from estimators.base import DepthCrossingError
-from experiments.scenario import Calibration, Scenario
-from robot.encoders import EncoderModel, Encoders
-from robot.landmark import camera_coordinates
+from experiments.sim import closed_loop
+from experiments.sim.metrics import loss_windows
+from experiments.sim.scenario import Calibration, Scenario
+from robot.sim.encoders import EncoderModel, Encoders
+from robot.landmark import project
 from robot.kinematics import move
 
 
@@ -62,6 +64,21 @@ def motion_from_log(log, start: int, length: int, T: float) -> Motion:
     return Motion(log["pose"][start].copy(), float(log["theta"][start]), q, T)
 
 
+def loss_motion(scenario: Scenario, steps: int, pad: bool = False) -> Motion:
+    """The scenario's own applied velocities from the start of its last loss window (a closed-loop run with
+    ``exact``; the start of the run if it has none): ``steps`` periods, at most the window's length, or with
+    ``pad`` going on past the window and padded with rest to exactly ``steps``."""
+    log = closed_loop.run(scenario, "exact")
+    windows = loss_windows(log["visible"])
+    start, length = windows[-1] if windows else (0, log.steps)
+    if not pad:
+        return motion_from_log(log, start, min(length, steps), scenario.sample_period)
+    motion = motion_from_log(log, start, steps, scenario.sample_period)
+    if motion.qdot.shape[0] < steps:
+        motion = dataclasses.replace(motion, qdot=np.vstack([motion.qdot, np.zeros((steps - motion.qdot.shape[0], 3))]))
+    return motion
+
+
 def reconstruct(scenario: Scenario, estimator, motion: Motion, sources: ErrorSources, draws: int = 1,
                 seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """``||s - s~||`` (px) and ``||z - z~||`` (m) after each period, shape ``(draws, K)``.
@@ -72,9 +89,8 @@ def reconstruct(scenario: Scenario, estimator, motion: Motion, sources: ErrorSou
     rng = np.random.default_rng(seed)
     K, B = motion.qdot.shape[0], draws
     geometry, f = scenario.geometry, scenario.f
-    c = sources.calibration
-    model = dataclasses.replace(geometry, Dx=geometry.Dx + c.Dx, Cx=geometry.Cx + c.Cx, Cy=geometry.Cy + c.Cy)
-    est = _estimators.create(estimator, geometry=model, f=f + c.f) if isinstance(estimator, str) else estimator
+    model, f_model = sources.calibration.apply(geometry, f)
+    est = _estimators.create(estimator, geometry=model, f=f_model) if isinstance(estimator, str) else estimator
     px = scenario.camera.camera.pixels_per_unit
     pts = scenario.landmark.points
     n = scenario.landmark.n
@@ -83,13 +99,10 @@ def reconstruct(scenario: Scenario, estimator, motion: Motion, sources: ErrorSou
     theta = np.full(B, motion.theta0)
 
     def features(pose, theta):
-        cam = camera_coordinates(pts, pose, theta, geometry)  # (B, n, 3)
-        z = cam[..., 2]
-        if not (z > 0).all():
-            raise ValueError("the motion takes a landmark point behind the camera: choose a shorter or other motion")
-        s = np.empty((B, 2 * n))
-        s[:, 0::2], s[:, 1::2] = f * cam[..., 0] / z, f * cam[..., 1] / z
-        return s, z
+        try:
+            return project(pts, pose, theta, geometry, f)  # (B, 2n), (B, n)
+        except ValueError:
+            raise ValueError("the motion takes a landmark point behind the camera: choose a shorter or other motion") from None
 
     s, z = features(pose, theta)
     psi = np.concatenate([s + rng.normal(0.0, sources.feature_noise_px / px, s.shape) if sources.feature_noise_px else s, z], axis=1)

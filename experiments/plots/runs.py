@@ -6,10 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.closed_loop import RunLog, estimation_errors, loss_windows
-from experiments.scenario import Scenario
-from experiments.plotting import pyplot as _pyplot, save_figure
-from robot.world import CircularObstacle, Wall
+from experiments.plots.style import estimator_color, pyplot as _pyplot, save_figure
+from experiments.sim.metrics import estimation_errors, loss_windows
+from experiments.sim.runlog import RunLog
+from experiments.sim.scenario import Scenario
+from robot.sim.world import CircularObstacle, Wall
 
 
 def _shade_losses(ax, log: RunLog, T: float) -> None:
@@ -58,7 +59,7 @@ def trajectory_figure(log: RunLog, scenario: Scenario, ax=None, label: str | Non
         fig, ax = plt.subplots(figsize=(7, 5))
         draw_map(ax, scenario)
     pose, theta = log["pose"], log["theta"]
-    (line,) = ax.plot(pose[:, 0], pose[:, 1], lw=1.5, label=label or log.estimator)
+    (line,) = ax.plot(pose[:, 0], pose[:, 1], lw=1.5, label=label or log.estimator, color=estimator_color(log.estimator))
     for k in range(0, len(pose), every):
         pan = pose[k, 2] + theta[k]
         ax.arrow(pose[k, 0], pose[k, 1], 0.3 * np.cos(pan), 0.3 * np.sin(pan), width=0.005, color=line.get_color(), alpha=0.6)
@@ -72,21 +73,9 @@ def trajectory_figure(log: RunLog, scenario: Scenario, ax=None, label: str | Non
     return fig
 
 
-def run_figures(log: RunLog, scenario: Scenario, out: Path) -> list[Path]:
-    """Trajectory, image-plane features, velocities, risk parameters and estimation errors."""
-    plt = _pyplot()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    T, px = scenario.sample_period, scenario.camera.camera.pixels_per_unit
-    t = log["t"]
-    paths = []
-
-    def save(fig, stem):
-        paths.extend(save_figure(fig, out, stem))
-
-    save(trajectory_figure(log, scenario), "trajectory")
-
-    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+def image_plane_figure(log: RunLog, scenario: Scenario):
+    """The features' paths in the image; orange where they were reconstructed while the image was lost."""
+    fig, ax = _pyplot().subplots(figsize=(5.5, 4.5))
     cam = scenario.camera.camera
     pix = cam.to_pixels(log["s"])
     s_star = cam.to_pixels(scenario.desired_features()[0])
@@ -104,35 +93,58 @@ def run_figures(log: RunLog, scenario: Scenario, out: Path) -> list[Path]:
     ax.set_ylabel("row [px]")
     ax.set_title("features in the image (orange: reconstructed while lost)")
     ax.legend(fontsize=8)
-    save(fig, "image_plane")
+    return fig
 
-    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+
+def velocities_figure(log: RunLog, scenario: Scenario):
+    """Commanded and applied ``(v, omega, varpi)`` against time, losses shaded."""
+    fig, axes = _pyplot().subplots(3, 1, figsize=(7, 6), sharex=True)
     for j, (name, unit) in enumerate((("v", "m/s"), ("omega", "rad/s"), ("varpi", "rad/s"))):
-        axes[j].plot(t, log["q_cmd"][:, j], label="commanded")
-        axes[j].plot(t, log["q_applied"][:, j], "--", label="applied")
+        axes[j].plot(log["t"], log["q_cmd"][:, j], label="commanded")
+        axes[j].plot(log["t"], log["q_applied"][:, j], "--", label="applied")
         axes[j].set_ylabel(f"{name} [{unit}]")
-        _shade_losses(axes[j], log, T)
+        _shade_losses(axes[j], log, scenario.sample_period)
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    save(fig, "velocities")
+    return fig
 
-    fig, ax = plt.subplots(figsize=(7, 3))
-    ax.plot(t, log["mu_coll"], label="mu_coll")
-    ax.plot(t, log["mu_occ"], label="mu_occ")
-    _shade_losses(ax, log, T)
+
+def risk_figure(log: RunLog, scenario: Scenario):
+    """The risk parameters ``mu_coll`` and ``mu_occ`` (eqs. 9 and 14) against time, losses shaded."""
+    fig, ax = _pyplot().subplots(figsize=(7, 3))
+    ax.plot(log["t"], log["mu_coll"], label="mu_coll")
+    ax.plot(log["t"], log["mu_occ"], label="mu_occ")
+    _shade_losses(ax, log, scenario.sample_period)
     ax.set_xlabel("t [s]")
     ax.set_ylim(-0.05, 1.05)
     ax.legend(fontsize=8)
-    save(fig, "risk")
+    return fig
 
-    s_err, z_err = estimation_errors(log, px)
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+
+def estimation_error_figure(log: RunLog, scenario: Scenario):
+    """``||s - s~||`` and ``||z - z~||`` against time (log scale), losses shaded."""
+    s_err, z_err = estimation_errors(log, scenario.camera.camera.pixels_per_unit)
+    fig, axes = _pyplot().subplots(2, 1, figsize=(7, 5), sharex=True)
     for ax, err, lab in ((axes[0], s_err, "||s - s~|| [px]"), (axes[1], z_err, "||z - z~|| [m]")):
-        ax.semilogy(t, np.maximum(err, 1e-17))
+        ax.semilogy(log["t"], np.maximum(err, 1e-17))
         ax.set_ylabel(lab)
-        _shade_losses(ax, log, T)
+        _shade_losses(ax, log, scenario.sample_period)
     axes[-1].set_xlabel("t [s] (shaded: image not fully available)")
-    save(fig, "estimation_error")
+    return fig
+
+
+#: The figures of ``visloss run``: file stem -> drawing function of ``(log, scenario)``.
+RUN_FIGURES = {"trajectory": lambda log, sc: trajectory_figure(log, sc), "image_plane": image_plane_figure,
+               "velocities": velocities_figure, "risk": risk_figure, "estimation_error": estimation_error_figure}
+
+
+def run_figures(log: RunLog, scenario: Scenario, out: Path) -> list[Path]:
+    """Trajectory, image-plane features, velocities, risk parameters and estimation errors."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for stem, draw in RUN_FIGURES.items():
+        paths += save_figure(draw(log, scenario), out, stem)
     return paths
 
 
@@ -156,7 +168,8 @@ def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dic
         for name, log in runs:
             s_err, _ = estimation_errors(log, px)
             lost = ~log["visible"].all(axis=1)
-            ax.semilogy(log["t"], np.where(lost, np.maximum(s_err, 1e-16), np.nan), lw=1.2, label=name)
+            ax.semilogy(log["t"], np.where(lost, np.maximum(s_err, 1e-16), np.nan), lw=1.2, label=name,
+                        color=estimator_color(name))
         ax.set_xlabel("t [s] (shaded: image not fully available)")
         ax.set_ylabel("||s - s~|| [px] while lost")
         ax.set_title(f"{sc.name}: reconstruction error of every estimator")

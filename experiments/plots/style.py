@@ -26,3 +26,22 @@ def save_figure(fig, out: Path, stem: str, dpi: int = 120) -> list[Path]:
         fig.savefig(paths[-1], dpi=dpi)
     pyplot().close(fig)
     return paths
+
+
+#: One colour per estimator in every figure (matplotlib's tab10, then tab20 for plugins).
+ESTIMATOR_COLORS = {
+    "exact": "#1f77b4", "exact-jax": "#17becf", "casadi": "#9467bd", "scipy": "#8c564b", "rk4": "#2ca02c",
+    "abm4": "#bcbd22", "euler": "#ff7f0e", "ekf": "#d62728", "ukf": "#e377c2", "hold-last": "#7f7f7f",
+}
+
+
+def estimator_color(name: str) -> str:
+    """The fixed colour of ``name``: the same in every figure and every run; a plugin gets one of tab20's
+    colours by a stable hash of its name."""
+    if name in ESTIMATOR_COLORS:
+        return ESTIMATOR_COLORS[name]
+    import zlib
+
+    from matplotlib import colormaps, colors
+
+    return colors.to_hex(colormaps["tab20"](zlib.crc32(name.encode()) % 20))

@@ -1,0 +1,1 @@
+"""Every figure, drawn with one style and one colour per estimator."""

@@ -1,0 +1,1 @@
+"""Simulation: scenarios, closed- and open-loop runs, their metrics and the depth sources."""

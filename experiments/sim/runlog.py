@@ -1,0 +1,52 @@
+"""The record of one closed-loop run: arrays indexed by step, written as ``log.npz`` + ``log.json``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from experiments import provenance
+
+#: The arrays of ``log.npz``, one entry per step (the first axis), in the order they are recorded.
+LOG_KEYS = ("t", "pose", "theta", "s", "z", "s_est", "z_est", "visible", "failure", "mu_coll", "mu_occ", "d_coll",
+            "alpha", "d_occ", "clearance", "q_cmd", "q_unsat", "q_applied", "q_measured", "saturated", "pan_guarded",
+            "feature_error_px")
+
+
+@dataclass
+class RunLog:
+    """Arrays indexed by step (first axis, :data:`LOG_KEYS`), plus the run's identity."""
+
+    scenario: str
+    estimator: str
+    seed: int
+    arrays: dict[str, np.ndarray]
+    timing: dict[str, float]
+    aborted: str | None = None  # why the run stopped early without success, if it did
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.arrays[key]
+
+    @property
+    def steps(self) -> int:
+        return int(self.arrays["t"].size)
+
+    def save(self, path: Path, config: dict | None = None) -> Path:
+        """``.npz`` of the arrays, with the configuration and seed as strict JSON beside it (``.json``)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, **self.arrays)
+        meta = {"scenario": self.scenario, "estimator": self.estimator, "seed": self.seed,
+                "timing": self.timing, "aborted": self.aborted, "config": config or {}}
+        provenance.write_json(path.with_suffix(".json"), meta)
+        return path
+
+    @classmethod
+    def load(cls, path: Path) -> "RunLog":
+        path = Path(path)
+        meta = provenance.read_json(path.with_suffix(".json"), strict=False)  # logs of older versions too
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files}
+        return cls(meta["scenario"], meta["estimator"], meta["seed"], arrays, meta["timing"], meta.get("aborted"))

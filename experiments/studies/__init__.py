@@ -1,0 +1,1 @@
+"""Applications: compare, the studies, sensitivity, sweeps, validation and benchmarks."""
