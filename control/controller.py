@@ -167,21 +167,20 @@ class SwitchingController:
         return hold_and_release(prev, raw, available and sensors.d_occ > p.occlusion.plus, dt, p.tau_release)
 
     def _visual_servoing(self, s_tilde: np.ndarray, sensors: SensorInput, available: bool, m_occ: float) -> np.ndarray:
-        """``qdot_VS = (1 - mu_occ) qdot_(s) + mu_occ qdot_(s~)``, eq. (9), from eq. (8) on measured and estimated features.
+        """``qdot_VS = (1 - mu_occ) qdot_(s) + mu_occ qdot_(s~)``, eq. (9), of eq. (8) on measured and estimated ``s``.
 
         Without every feature measured, ``qdot_(s)`` cannot be computed and
         ``qdot_(s~)`` stands in for it (``mu_occ`` is 1 then anyway).
         """
-        p = self.params
-        q_est = visual_servoing_velocity(s_tilde, self.s_star, self.L_star_pinv, sensors.theta, self.geometry, p.lambda_vs)
-        q_meas = (visual_servoing_velocity(sensors.s, self.s_star, self.L_star_pinv, sensors.theta, self.geometry,
-                                           p.lambda_vs)
+        p, theta = self.params, sensors.theta
+        q_est = visual_servoing_velocity(s_tilde, self.s_star, self.L_star_pinv, theta, self.geometry, p.lambda_vs)
+        q_meas = (visual_servoing_velocity(sensors.s, self.s_star, self.L_star_pinv, theta, self.geometry, p.lambda_vs)
                   if available else q_est)
         return blend_visual_servoing(q_meas, q_est, m_occ)
 
     def _avoidance(self, s_tilde: np.ndarray, z_tilde: np.ndarray, sensors: SensorInput, available: bool, m_occ: float,
                    sense: int) -> tuple[np.ndarray, bool, int]:
-        """``qdot_coll``, eqs. (10)-(13): force and direction, base velocity (10), pan laws (11)/(12) blended by ``mu_occ`` (13).
+        """``qdot_coll``, eqs. (10)-(13): force, direction, base (10), pan laws (11)/(12) blended by ``mu_occ`` (13).
 
         ``sense`` is the rotation sense round the obstacle, 0 until this
         avoidance has chosen one. Returns ``(q_coll, guarded, sense)``,
@@ -217,7 +216,8 @@ class SwitchingController:
         """``qdot = (1 - mu_coll) qdot_VS + mu_coll qdot_coll``, eq. (14), scaled into the velocity limits."""
         p = self.params
         q = (1.0 - m_coll) * q_vs + m_coll * q_coll
-        return ControlOutput(scale_to_limits(q, p.limits), q, np.abs(q) > p.limits, m_coll, m_occ, q_vs, q_coll, guarded)
+        command = scale_to_limits(q, p.limits)
+        return ControlOutput(command, q, np.abs(q) > p.limits, m_coll, m_occ, q_vs, q_coll, guarded)
 
     def predict(self, state: ControllerState, qdot_measured, theta_measured: float, dt: float) -> ControllerState:
         """Advance the estimate over the period with the encoders' velocities (eq. 5)."""

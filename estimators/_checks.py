@@ -207,3 +207,19 @@ def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:
         samples,
         points,
     )
+
+
+def triple(name: str, value) -> np.ndarray:
+    """``value`` as 3 finite values >= 0 (a velocity noise for ``(v, omega, varpi)``)."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.isfinite(arr).all() or (arr < 0).any():
+        raise ValueError(f"{name} must be 3 finite values >= 0 (v, omega, varpi), got {name} = {value!r}")
+    return arr
+
+
+def positive(name: str, value, allow_zero: bool = False) -> float:
+    """``value`` as a finite number > 0 (or >= 0 with ``allow_zero``)."""
+    out = scalar(name, value)
+    if not (out >= 0 if allow_zero else out > 0):
+        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {name} = {value!r}")
+    return out

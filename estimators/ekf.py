@@ -1,120 +1,45 @@
-r"""Kalman filters on the exact flow: ``ekf`` (filterpy's ExtendedKalmanFilter) and ``ukf`` (its UKF).
+r"""Kalman filters on the exact flow: ``ekf`` (filterpy's ExtendedKalmanFilter; ``ukf``, its UKF, in :mod:`estimators.ukf`).
 
-The state is the paper's ``psi = [X1, Y1, ..., Xn, Yn, z1, ..., zn]``
-(features in units of ``f``, depths in metres) with its covariance ``P``,
-carried in :class:`~estimators.base.EstimatorState` (``psi``, ``cov``).
-Nothing is kept between calls: each ``predict``/``update`` builds a filterpy
-filter from ``(psi, cov)``, runs the library's own ``predict``/``update`` and
-returns a new state. ``propagate`` is the exact closed form of
-:mod:`estimators.exact` (the filter's predicted mean), so the shared contract
-holds unchanged and, noise-free, the prediction during a loss *is* the exact flow.
+The state is the paper's ``psi = [X1, Y1, ..., Xn, Yn, z1, ..., zn]`` with its
+covariance ``P``, carried in :class:`~estimators.base.EstimatorState`; the
+filter's own record between calls is a :class:`FilterMemory`. Each
+``predict``/``update`` builds a filterpy filter from ``(psi, cov)``, runs the
+library's own ``predict``/``update`` and returns a new state. ``propagate`` is
+the exact closed form of :mod:`estimators.exact`, so noise-free the
+prediction during a loss *is* the exact flow. ``docs/filters.md`` gives the
+derivations and the measurements behind each choice.
 
-Model
------
-Prediction over one period, with ``qdot`` held and ``theta_k`` known (eq. (5))::
+Model (eq. (5) and eq. (6) corrected)::
 
-    psi_{k+1} = Phi(psi_k, qdot_k, theta_k, T)          (the exact flow, eq. (6) corrected)
-    P_{k+1}   = F P_k F' + Q                             (filterpy: predict)
-
-``F = d Phi / d psi`` is analytic: per point, with ``(ca, sa, bz, by)`` of
-:func:`estimators.exact.flow_coefficients`,
-
-    z1 = z (ca + sa Y / f) + bz,   f y1 = z (ca Y - sa f) + f by,   Y1 = f y1 / z1,   X1 = X z / z1
-
-is a 3x3 block in ``(X, Y, z)`` (:meth:`EKFEstimator.state_jacobian`), mapped
-into the filter's coordinates by the chain rule (below).
-
-Parametrization: the filter carries the depths as inverse depths,
-``phi = [X1, Y1, ..., 1/z1, ..., 1/zn]`` (``parametrization = "inverse-depth"``,
-the default; ``"depth"`` keeps ``z``). The linearized prediction of ``P`` is
-the same in either coordinate (chain rule; a test checks it); what differs is
-the update, which adds its correction ``K y`` linearly in the filter's
-coordinates and then linearizes again at the corrected mean. The features'
-motion over a period is nearly affine in ``1/z``
-(``X1 = X / (ca + sa Y / f + bz / z)``: the translation enters through
-``bz / z``) and far from affine in ``z``, so a linear correction in ``1/z``
-lands near the depth the features imply, while one in ``z`` overshoots: from
-a 50 % wrong guess, the first updates in ``z`` swing the depth from +65 % to
--40 % within a second (exp-like, seed 19), the covariance collapsing on the
-wrong depth (NEES 190 over the loss); in ``1/z`` they do not (NEES 10.2).
-The state exposed through the interface stays ``(psi, cov)`` in ``z``: each
-call maps ``phi = T(psi)`` and ``P_phi = D P D'`` with
-``D = dT/dpsi = diag(1, ..., -1/z^2)`` at the same point, and back (exact
-for ``P``, to an ulp for the mean); ``F``, ``Q`` and measured depths are
-mapped by the chain rule.
-
-Process noise: the robot knows ``qdot`` through its encoders and the period
-only nominally, so
-
+    psi_{k+1} = Phi(psi_k, qdot_k, theta_k, T)          the exact flow
+    P_{k+1}   = F P_k F' + Q                             filterpy: predict
     Q = G (Sigma_q + Sigma_m + Sigma_d) G' + sigma_T^2 g_T g_T'
 
-with ``G = d Phi / d qdot`` and ``g_T = d Phi / d T`` by central differences
-of the exact flow (steps ``1e-6`` rad/s or m/s and ``1e-7`` s; truncation
-``O(h^2)``, round-off ``~1e-10`` relative: far below the noise they scale),
-``Sigma_q = diag(velocity_noise_std^2)`` the encoders' white noise, and the
-*model-error terms*: ``sigma_T = period_jitter_std`` (the actual period
-jitters around the nominal one); ``Sigma_d`` for encoders that report
-``(1 - a) q_k + a q_{k-1}`` (``a = delay_fraction``): the error
-``a (q_{k-1} - q_k)``, squared, with ``q_k - q_{k-1}`` the slope of the last
-``DELAY_BASELINE_STEPS`` measured velocities (kept in
-``EstimatorState.memory["qdot_history"]``), less the noise that slope
-carries in expectation (:meth:`EKFEstimator.delay_variance`; with the
-one-period difference instead, the clipped noise inflates ``Q``: NIS 7.88
-instead of 8.00 on 8 dof, seeds 0-16); and ``Sigma_m =
-diag(model_velocity_std^2)``, white velocity noise standing for what is not
-modelled otherwise (0 by default: a velocity bias ``drift`` such as
-exp-like's 2e-4 was measured not to matter, the NEES over a loss being the
-same with and without it). Defaults are exp-like's sensors
-(``experiments/scenarios/exp-like.toml``).
+``F = d Phi / d psi`` is analytic (:meth:`EKFEstimator.state_jacobian`); ``G``
+and ``g_T`` are central differences of the exact flow. ``Sigma_q``: the
+encoders' white noise; ``Sigma_d``: the error of encoders that report
+``(1 - a) q_k + a q_{k-1}`` (:meth:`EKFEstimator.delay_variance`, from the
+slope of the last ``DELAY_BASELINE_STEPS`` velocities); ``Sigma_m``: optional
+white model error; ``sigma_T``: the period's jitter. An optional relative
+random walk of the depths (``depth_process_rel``, 0 by default) follows an
+update that learnt depth.
 
-Depth model error (optional, ``depth_process_rel = r``, 0 by default): in the
-prediction that follows an update that saw a point (``memory["seen"]``, set
-by ``update``, cleared by ``predict``), a relative random walk of the depths
+Parametrization: the filter carries inverse depths ``1/z`` (``"inverse-depth"``,
+the default; ``"depth"`` keeps ``z``). The predicted covariance is the same in
+either coordinate; the update, linear in the filter's coordinates, is not:
+the features' motion is nearly affine in ``1/z``, so a correction from a
+wrong depth guess lands near the depth the features imply instead of
+overshooting. The interface's ``psi`` and ``cov`` stay in ``z``.
 
-    Q_z = r^2 (rho z z' + (1 - rho) diag(z^2)),   rho = depth_guess_correlation
-
-for a filter that still gains spurious information on the weakly observable
-depth. It was needed in ``z`` (``parametrization = "depth"``: NEES over the
-loss 31.4 without, ``visloss study depth``; 14.1 with ``r = 3e-4``, measured
-with an earlier delay term; both above the 95 % interval [10.68, 13.40] for
-seeds 0-49); in inverse depth it is not (the NEES is in
-its interval without it, and ``r = 3e-4`` makes the filter conservative,
-NEES 8.6). Never added during a loss (nothing learns the depth then), nor
-when the depths are given.
-
-Measurement: the visible points' features, ``H`` the selection of their
-``(X, Y)`` rows (linear), ``R = (feature_noise_px / pixels_per_unit)^2 I``
-(units of ``f``; ``Measurement.R`` overrides it); when ``Measurement.z``
-gives depths (``depth = "oracle"``/``"fixed"``/``"ekf"`` in a scenario) the
-visible points' depths are measured too, with ``depth_std``. A partly
-occluded landmark updates only its visible points; with nothing visible
-(total loss) there is no update, only prediction.
-
-Start (:meth:`EKFEstimator.reset`): the measured features with the feature
-variance; depths given: them with ``depth_std``; none given (the camera does
-not measure depth): ``depth_guess`` metres with ``depth_guess_std``
-(default half the guess), from which the filter learns the depth while the
-robot moves with the landmark in view.
-
-After an update a depth is kept in ``[min_depth, max_depth]`` (a wrong guess
-and a large gain could otherwise put a point behind the camera, or, in inverse
-depth, beyond infinity: an update that drives ``1/z`` to 0 or below leaves the
-point at ``max_depth``, with the large ``z`` variance ``z^4 var(1/z)``). The
-EKF's update is filterpy's Joseph form, so ``P`` stays positive definite where
-the textbook ``(I - K H) P`` would not; filterpy's UKF update is
-``P - K S K'``, which can lose it against near-perfect measurements (given
-depths with ``depth_std`` of 1e-7 m or less). Every call refuses a ``cov`` or
-``R`` that is not symmetric positive definite
-(:func:`estimators.base.check_covariance`), so such a loss stops there with a
-clear error instead of propagating. ``update`` leaves the normalized
-innovation squared in ``memory["nis"]`` (with its degrees of freedom
-``memory["nis_dof"]``) for consistency checks.
-
-Consistency (exp-like, closed loop, depth learnt from 1.5 x the true start
-depth, hand occlusion, :func:`experiments.sim.depth.consistency`): average NEES
-over the loss 11.05 for 12 dof on seeds 0-49 (95 % interval [10.68, 13.40]),
-11.72 on seeds 100-149; average NIS 8.027 and 7.984 for 8 dof (intervals
-[7.9505, 8.0496]).
+Measurement: the visible points' features (``R`` from ``feature_noise_px``,
+or ``Measurement.R``) and, when given, their depths (``depth_std``). A partly
+occluded landmark updates only its visible points; a total loss only
+predicts. Start (:meth:`EKFEstimator.reset`): given depths, or
+``depth_guess`` with ``depth_guess_std``. After an update each depth is kept
+in ``[min_depth, max_depth]``. The EKF's update is filterpy's Joseph form;
+every call refuses a ``cov`` or ``R`` that is not symmetric positive
+definite. ``update`` leaves the normalized innovation squared in
+``FilterMemory.nis`` for consistency checks.
 """
 
 from __future__ import annotations
@@ -126,9 +51,9 @@ import math
 
 import numpy as np
 from scipy.linalg import block_diag
-from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import ExtendedKalmanFilter
 
-from estimators._checks import check_covariance, check_inputs, scalar
+from estimators._checks import check_covariance, check_inputs, positive, scalar, triple
 from estimators.base import EstimatorState, Measurement
 from estimators.exact import ExactEstimator, exact_flow, flow_coefficients, sinc_scalar
 
@@ -149,33 +74,11 @@ _H_QDOT = 1e-6
 _H_DT = 1e-7
 
 
-def _triple(name: str, value) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (3,) or not np.isfinite(arr).all() or (arr < 0).any():
-        raise ValueError(f"{name} must be 3 finite values >= 0 (v, omega, varpi), got {name} = {value!r}")
-    return arr
-
-
-def _positive(name: str, value, allow_zero: bool = False) -> float:
-    out = scalar(name, value)
-    if not (out >= 0 if allow_zero else out > 0):
-        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {name} = {value!r}")
-    return out
-
-
 class _ExactFlowEKF(ExtendedKalmanFilter):
     """filterpy's EKF whose predicted mean ``u`` is given: the exact flow's, computed once beside ``F`` and ``Q``."""
 
     def predict_x(self, u=0):
         self.x = np.asarray(u, dtype=float).reshape(-1, 1)
-
-
-class _ExactFlowUKF(UnscentedKalmanFilter):
-    """filterpy's UKF with its sigma points sent through the exact flow in one batched call."""
-
-    def compute_process_sigmas(self, dt, fx=None, **fx_args):
-        sigmas = self.points_fn.sigma_points(self.x, self.P)
-        self.sigmas_f = self.fx(sigmas, dt, **fx_args)
 
 
 class EKFEstimator(ExactEstimator):
@@ -190,14 +93,11 @@ class EKFEstimator(ExactEstimator):
     depth_std: standard deviation of given depths (reset and updates), m.
     depth_guess, depth_guess_std: starting depth (m) when none is given (default ``None``: reset then needs
         depths, like every estimator), and its standard deviation (default half the guess).
-    depth_guess_correlation: correlation of the points' depth errors under the guess (one guess for
-        the whole landmark: its error is common to the points; 0.9 by default).
+    depth_guess_correlation: correlation of the points' depth errors under the one guess (0.9 by default).
     delay_fraction: the encoders' fractional delay ``a`` (model-error term, module docstring).
     min_depth, max_depth: bounds on a depth after an update, m.
-    depth_process_rel: relative random walk of the depths per period after an update that saw a point
-        (optional model-error term of the learnt depth, module docstring); 0 (default) turns it off.
-    parametrization: ``"inverse-depth"`` (default) or ``"depth"``: how the filter carries depth
-        internally (module docstring); the interface's ``psi`` and ``cov`` are in ``z`` either way.
+    depth_process_rel: relative random walk of the learnt depths per period after an update (0: off).
+    parametrization: ``"inverse-depth"`` (default) or ``"depth"``: how the filter carries depth inside.
     """
 
     name = "ekf"
@@ -218,32 +118,32 @@ class EKFEstimator(ExactEstimator):
                  max_depth: float = 1e3, depth_process_rel: float = DEFAULT_DEPTH_PROCESS_REL,
                  parametrization: str = "inverse-depth"):
         super().__init__(geometry, Dx=Dx, Cx=Cx, Cy=Cy, f=f)
-        self.velocity_noise_std = _triple("velocity_noise_std", velocity_noise_std)
-        self.model_velocity_std = _triple("model_velocity_std", model_velocity_std)
-        self.period_jitter_std = _positive("period_jitter_std", period_jitter_std, allow_zero=True)
-        self.delay_fraction = _positive("delay_fraction", delay_fraction, allow_zero=True)
+        self.velocity_noise_std = triple("velocity_noise_std", velocity_noise_std)
+        self.model_velocity_std = triple("model_velocity_std", model_velocity_std)
+        self.period_jitter_std = positive("period_jitter_std", period_jitter_std, allow_zero=True)
+        self.delay_fraction = positive("delay_fraction", delay_fraction, allow_zero=True)
         if not self.delay_fraction < 1.0:
             raise ValueError(f"delay_fraction must be in [0, 1), got delay_fraction = {delay_fraction!r}")
-        self.feature_noise_px = _positive("feature_noise_px", feature_noise_px)
+        self.feature_noise_px = positive("feature_noise_px", feature_noise_px)
         if pixels_per_unit is None:
             from robot.camera import PinholeCamera
 
             pixels_per_unit = PinholeCamera(f=self.f).pixels_per_unit
-        self.pixels_per_unit = _positive("pixels_per_unit", pixels_per_unit)
-        self.depth_std = _positive("depth_std", depth_std)
-        self.depth_guess = None if depth_guess is None else _positive("depth_guess", depth_guess)
+        self.pixels_per_unit = positive("pixels_per_unit", pixels_per_unit)
+        self.depth_std = positive("depth_std", depth_std)
+        self.depth_guess = None if depth_guess is None else positive("depth_guess", depth_guess)
         if depth_guess_std is not None:
-            self.depth_guess_std = _positive("depth_guess_std", depth_guess_std)
+            self.depth_guess_std = positive("depth_guess_std", depth_guess_std)
         else:
             self.depth_guess_std = None if self.depth_guess is None else 0.5 * self.depth_guess
-        self.min_depth = _positive("min_depth", min_depth)
-        self.max_depth = _positive("max_depth", max_depth)
+        self.min_depth = positive("min_depth", min_depth)
+        self.max_depth = positive("max_depth", max_depth)
         if not self.max_depth > self.min_depth:
             raise ValueError(f"max_depth must be > min_depth = {self.min_depth}, got max_depth = {max_depth!r}")
         if parametrization not in PARAMETRIZATIONS:
             raise ValueError(f"parametrization must be one of {PARAMETRIZATIONS}, got parametrization = {parametrization!r}")
         self.parametrization = parametrization
-        self.depth_process_rel = _positive("depth_process_rel", depth_process_rel, allow_zero=True)
+        self.depth_process_rel = positive("depth_process_rel", depth_process_rel, allow_zero=True)
         self.depth_guess_correlation = scalar("depth_guess_correlation", depth_guess_correlation)
         if not 0.0 <= self.depth_guess_correlation < 1.0:
             raise ValueError(f"depth_guess_correlation must be in [0, 1), got depth_guess_correlation = {depth_guess_correlation!r}")
@@ -419,7 +319,8 @@ class EKFEstimator(ExactEstimator):
         if P is None:
             return psi
         d = self._depth_scale(psi)
-        return psi, _symmetric(P / np.outer(d, d))
+        P = np.asarray(P / np.outer(d, d), dtype=float)
+        return psi, 0.5 * (P + P.T)
 
     def _filter_flow(self, phi, qdot, theta, dt):
         """The exact flow in the filter's coordinates (``phi`` of shape ``(3n,)`` or ``(B, 3n)``)."""
@@ -431,7 +332,7 @@ class EKFEstimator(ExactEstimator):
         cov = self._checked_cov(state)
         psi1 = self.propagate(psi, qdot, theta, dt)
         d1 = self._depth_scale(psi1)
-        memory = _memory(state)
+        memory = filter_memory(state)
         Q = self.process_noise(psi, qdot, theta, dt, qdot_history=memory.qdot_history, seen=memory.seen)
         phi, P = self._to_filter(psi, cov)
         return psi, phi, P, psi1, Q * np.outer(d1, d1)
@@ -447,7 +348,7 @@ class EKFEstimator(ExactEstimator):
         kf.Q = Q
         kf.predict(u=self._to_filter(psi1))
         _, cov_out = self._from_filter(kf.x[:, 0], kf.P)
-        return state.replace(psi=psi1, cov=cov_out, memory=_remember(state, qdot))
+        return state.replace(psi=psi1, cov=cov_out, memory=remember(state, qdot))
 
     def _measurement(self, state: EstimatorState, measurement: Measurement):
         """Indices of ``phi`` measured, the measured values and their noise covariance, in the filter's
@@ -514,59 +415,8 @@ class EKFEstimator(ExactEstimator):
         phi[2 * n :] = np.clip(phi[2 * n :], lo, hi)
         psi, cov = self._from_filter(phi, P)
         # seen: depth learnt from this update's features (none given), for the depth model error of predict
-        memory = dataclasses.replace(_memory(state), nis=float(nis), nis_dof=int(dof), seen=bool(seen))
+        memory = dataclasses.replace(filter_memory(state), nis=float(nis), nis_dof=int(dof), seen=bool(seen))
         return state.replace(psi=psi, cov=cov, memory=memory)
-
-
-class UKFEstimator(EKFEstimator):
-    """Unscented Kalman filter on the exact flow (filterpy's ``UnscentedKalmanFilter``, Merwe sigma points).
-
-    The same model, options and interface as :class:`EKFEstimator`; the prior
-    comes from the sigma points sent through the exact flow (``Q`` still the
-    linearized ``G Sigma G'`` of the velocity noise). ``alpha``, ``beta``,
-    ``kappa``: the sigma points' spread (``alpha`` small keeps them in front
-    of the camera under a large depth variance).
-    """
-
-    name = "ukf"
-    # The predicted mean is the sigma points' weighted mean, not the closed form: off by the
-    # unscented transform's error (~6e-6 relative over a 50 ms period at paper-sim's speeds).
-    exact = False
-
-    def __init__(self, geometry=None, *, alpha: float = 0.1, beta: float = 2.0, kappa: float = 0.0, **options):
-        super().__init__(geometry, **options)
-        self.alpha = _positive("alpha", alpha)
-        self.beta = _positive("beta", beta, allow_zero=True)
-        self.kappa = scalar("kappa", kappa)
-
-    def _ukf(self, dim_x: int, dim_z: int, hx=None) -> _ExactFlowUKF:
-        points = MerweScaledSigmaPoints(dim_x, alpha=self.alpha, beta=self.beta, kappa=self.kappa)
-        return _ExactFlowUKF(dim_x, dim_z, 1.0, hx, self._batched_flow, points)
-
-    def _batched_flow(self, sigmas, dt, qdot=None, theta=None):
-        return self._filter_flow(sigmas, qdot, theta, dt)
-
-    def predict(self, state: EstimatorState, qdot, theta, dt) -> EstimatorState:
-        """Filterpy's UKF predict: sigma points through the exact flow, plus ``Q`` (in the filter's coordinates)."""
-        psi, phi, P, _, Q = self._filter_prior(state, qdot, theta, dt)
-        ukf = self._ukf(psi.size, 1)
-        ukf.x, ukf.P, ukf.Q = phi, P, Q
-        ukf.predict(dt=float(dt), qdot=np.asarray(qdot, dtype=float), theta=float(theta))
-        psi_out, cov_out = self._from_filter(ukf.x, ukf.P)
-        return state.replace(psi=psi_out, cov=cov_out, memory=_remember(state, qdot))
-
-    def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
-        """Filterpy's UKF update with the visible points (linear ``h``: the selection of their entries)."""
-        inputs = self._update_inputs(state, measurement)
-        if inputs is None:
-            return state
-        idx, values, R, phi, P = inputs
-        ukf = self._ukf(phi.size, idx.size, hx=lambda x: x[idx])
-        ukf.x, ukf.P = phi, P
-        ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)  # what predict() leaves for update()
-        ukf.update(values, R=R)
-        nis = float(ukf.y @ ukf.SI @ ukf.y)
-        return self._finish(state, ukf.x, ukf.P, nis, idx.size, seen=measurement.z is None)
 
 
 @dataclass(frozen=True)
@@ -585,17 +435,13 @@ class FilterMemory:
     nis_dof: int = 0
 
 
-def _memory(state: EstimatorState) -> FilterMemory:
-    # a state made by another estimator (or by hand) has no filter memory yet
+def filter_memory(state: EstimatorState) -> FilterMemory:
+    """The state's :class:`FilterMemory`; a state made by another estimator (or by hand) has none yet."""
     return state.memory if isinstance(state.memory, FilterMemory) else FilterMemory()
 
 
-def _remember(state: EstimatorState, qdot) -> FilterMemory:
-    memory = _memory(state)
+def remember(state: EstimatorState, qdot) -> FilterMemory:
+    """The memory after a prediction with ``qdot``: the velocity kept, ``seen`` cleared."""
+    memory = filter_memory(state)
     history = (memory.qdot_history + (np.array(qdot, dtype=float),))[-DELAY_BASELINE_STEPS:]
     return dataclasses.replace(memory, qdot_history=history, seen=False)  # seen again by the next update
-
-
-def _symmetric(P) -> np.ndarray:
-    P = np.asarray(P, dtype=float)
-    return 0.5 * (P + P.T)

@@ -37,7 +37,7 @@ _BUILTINS: dict[str, str] = {
     "scipy": "estimators.scipy_ivp:ScipyEstimator",
     "hold-last": "estimators.hold_last:HoldLastEstimator",
     "ekf": "estimators.ekf:EKFEstimator",
-    "ukf": "estimators.ekf:UKFEstimator",
+    "ukf": "estimators.ukf:UKFEstimator",
     "exact-jax": "estimators.exact_jax:ExactJaxEstimator",
 }
 

@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 import estimators
+from experiments.sim import metrics
 from experiments import cli
 from experiments.sim import closed_loop
 from experiments.sim import scenario as scenarios
-from experiments.sim.closed_loop import RunLog
+from experiments.sim.runlog import RunLog
 from experiments.sim.scenario import ScenarioError
 
 PAPER_TOML = scenarios.SCENARIO_DIR / "paper-sim.toml"
@@ -43,14 +44,14 @@ def reduced_data(**top) -> dict:
 def paper():
     sc = scenarios.load("paper-sim")
     log = closed_loop.run(sc, "exact")
-    return sc, log, closed_loop.metrics(log, sc)
+    return sc, log, metrics.run_metrics(log, sc)
 
 
 @pytest.fixture(scope="module")
 def paper_hold_last():
     sc = scenarios.load("paper-sim")
     log = closed_loop.run(sc, "hold-last")
-    return closed_loop.metrics(log, sc)
+    return metrics.run_metrics(log, sc)
 
 
 @pytest.fixture(scope="module")
@@ -154,12 +155,12 @@ def _bound(name: str) -> float | None:
 @pytest.mark.parametrize("name", estimators.names())
 def test_reduced_run_every_estimator(name, reduced, reduced_runs):
     log = reduced_runs[name]
-    m = closed_loop.metrics(log, reduced)
+    m = metrics.run_metrics(log, reduced)
     assert m["steps"] == 150  # the task needs longer: the run ends at max_steps
     assert m["collided"] is False
     assert m.get("aborted") is None
     assert np.all(log["clearance"] > 0)
-    s_err, z_err = closed_loop.estimation_errors(log, reduced.camera.camera.pixels_per_unit)
+    s_err, z_err = metrics.estimation_errors(log, reduced.camera.camera.pixels_per_unit)
     assert np.all(np.isfinite(s_err)) and np.all(np.isfinite(z_err))
     windows = m["loss_windows"]
     assert windows[0]["start_step"] == 20 and windows[0]["length_steps"] >= 60
@@ -173,7 +174,7 @@ def test_reduced_run_every_estimator(name, reduced, reduced_runs):
 
 def test_reduced_hold_last_is_a_real_baseline(reduced_runs, reduced):
     # the baseline does not reconstruct: its error grows during the failure (observed 14 px)
-    m = closed_loop.metrics(reduced_runs["hold-last"], reduced)
+    m = metrics.run_metrics(reduced_runs["hold-last"], reduced)
     assert m["loss_windows"][0]["max_s_error_px"] > 1.0
 
 

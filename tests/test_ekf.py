@@ -10,7 +10,9 @@ import pytest
 
 import estimators
 from estimators import EstimatorState, Measurement
-from experiments.sim import closed_loop, depth as depth_study
+from estimators.ekf import FilterMemory
+from experiments.sim import metrics
+from experiments.sim import closed_loop, consistency as depth_study
 from experiments.sim import scenario as scenarios
 from experiments.sim.scenario import ScenarioError
 
@@ -181,7 +183,7 @@ def test_depth_converges_before_the_first_loss_in_exp_like():
     sc0 = scenarios.from_dict(base)
     guess = 1.5 * depth_study.start_depth(sc0)
     log = closed_loop.run(scenarios.from_dict(dict(base, depth="ekf", depth_guess=guess)), "ekf")
-    loss_start = closed_loop.loss_windows(log["visible"])[0][0]
+    loss_start = metrics.loss_windows(log["visible"])[0][0]
     t_conv = depth_study.convergence_time(log)
     assert t_conv < log["t"][loss_start]  # observed 5.94 s, the loss at 25 s
     rel = np.abs(log["z_est"][loss_start] - log["z"][loss_start]) / log["z"][loss_start]
@@ -217,7 +219,7 @@ def test_prediction_covariance_is_the_same_in_either_parametrization(rng):
         n = psi.size // 3
         A = rng.normal(size=(3 * n, 3 * n))
         cov = 1e-4 * (A @ A.T + np.eye(3 * n))
-        state = EstimatorState(psi=psi, cov=cov, memory={"qdot_history": (qdot - 0.01,)})
+        state = EstimatorState(psi=psi, cov=cov, memory=FilterMemory(qdot_history=(qdot - 0.01,)))
         a, b = inv.predict(state, qdot, theta, dt), direct.predict(state, qdot, theta, dt)
         np.testing.assert_allclose(a.psi, b.psi, rtol=1e-12)
         F = direct.state_jacobian(psi, qdot, theta, dt)

@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from experiments.sim import metrics
 from experiments import cli
 
 from experiments.sim import closed_loop, scenario as scenarios
@@ -15,7 +16,7 @@ pytestmark = pytest.mark.slow
 def test_paper_sim_on_images_succeeds_without_collision():
     """Acceptance: the pipeline's centroids (<= 0.05 px off) drive the whole task."""
     sc = scenarios.with_fields(scenarios.load("paper-sim"), measurement="image")
-    m = closed_loop.metrics(closed_loop.run(sc, "exact"), sc)
+    m = metrics.run_metrics(closed_loop.run(sc, "exact"), sc)
     assert m["success"] and not m["collided"]
     assert m["min_clearance_m"] >= sc.control.collision.minus
     # the loss starts from measured (not exact) features: the error is the pipeline's, ~0.05 px observed

@@ -136,7 +136,7 @@ def test_register_a_factory_function_and_duplicates(scratch_names):
 
 def test_a_plain_function_factory_works_everywhere(scratch_names):
     """The registry, not the caller, knows what a name declares: a function factory runs a closed loop."""
-    from experiments.sim import closed_loop, scenario
+    from experiments.sim import closed_loop, scenario, tuning
 
     scratch_names += ["test-filter-factory", "test-declared"]
 
@@ -149,7 +149,7 @@ def test_a_plain_function_factory_works_everywhere(scratch_names):
     assert spec["provides_covariance"] and spec["learns_depth"] and spec["exact"]
     # run-time use reads the spec: filter tuning and the depth guess reach the function's options
     sc = scenario.with_fields(scenario.load("exp-like"), depth="ekf", depth_guess=1.5, max_steps=3)
-    est = closed_loop.create_estimator(sc, "test-filter-factory")
+    est = tuning.create_estimator(sc, "test-filter-factory")
     assert est.depth_guess == 1.5 and est.feature_noise_px == sc.camera.feature_noise_px
     assert closed_loop.run(sc, "test-filter-factory").steps == 3
 

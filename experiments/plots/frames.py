@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.sim.closed_loop import RunLog, loss_windows
+from experiments.sim.metrics import loss_windows
+from experiments.sim.runlog import RunLog
 from experiments.sim.scenario import Scenario
 from robot.sim.image_pipeline import ImageMeasurement, extract
 from robot.sim.render import layout_of, render

@@ -162,7 +162,7 @@ def _coarse_segmentation(image: np.ndarray, lut: np.ndarray, S: int) -> tuple[np
 
 
 def _landmark_box(landmark_sub: np.ndarray, S: int, H: int, W: int) -> tuple[int, int, int, int] | None:
-    """Step 1, the landmark's bounding box ``(r0, r1, c0, c1)`` in full-resolution pixels; ``None`` if it is not in the image.
+    """Step 1, the landmark's box ``(r0, r1, c0, c1)`` in full-resolution pixels; ``None`` if it is not in the image.
 
     The margins cover the rows skipped by the coarse segmentation and the
     faint outer ring of the discs.
@@ -209,8 +209,9 @@ def _disc_moments(win: np.ndarray, cls: np.ndarray, lab: np.ndarray, nb: int, st
     return A, cx, cy, roundness, support
 
 
-def _cut_discs(support: np.ndarray, cls: np.ndarray, nb: int, box: tuple[int, int, int, int], H: int, W: int) -> np.ndarray:
-    """Step 3, cut-disc rejection: ``(nb,)`` the disc's support touches an occluder or background pixel, or the image border."""
+def _cut_discs(support: np.ndarray, cls: np.ndarray, nb: int, box: tuple[int, int, int, int], H: int,
+               W: int) -> np.ndarray:
+    """Step 3, cut-disc rejection: ``(nb,)`` the disc touches an occluder, the background or the image border."""
     r0, r1, c0, c1 = box
     m = nb + 1
     touch = _dilate(support)
@@ -231,7 +232,7 @@ def _cut_discs(support: np.ndarray, cls: np.ndarray, nb: int, box: tuple[int, in
 
 def _discs(image: np.ndarray, lut: np.ndarray, box: tuple[int, int, int, int], style: RenderStyle, min_roundness: float,
            min_area_px: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """Steps 2-3: fine segmentation of the landmark's box, discs as 8-connected components, their centroids and wholeness.
+    """Steps 2-3: fine segmentation of the landmark's box, discs as 8-connected components, centroids, wholeness.
 
     Returns ``(blobs_px, whole, radius_px)``: ``(k, 2)`` centroids ``(col,
     row)`` in image pixels of the discs of at least ``min_area_px``, which
@@ -253,7 +254,8 @@ def _discs(image: np.ndarray, lut: np.ndarray, box: tuple[int, int, int, int], s
     return blobs_px, whole, radius_px
 
 
-def _associate_expected(blobs_px: np.ndarray, n: int, camera: PinholeCamera, expected, gate_px: float | None) -> np.ndarray:
+def _associate_expected(blobs_px: np.ndarray, n: int, camera: PinholeCamera, expected,
+                        gate_px: float | None) -> np.ndarray:
     """Step 4, association with the expected features: optimal assignment, nearest first, under a gating distance.
 
     Returns ``(n,)`` the disc of each point, -1 for none.
@@ -307,7 +309,7 @@ def _associate(blobs_px: np.ndarray, n: int, camera: PinholeCamera, layout: Land
 
 
 def _features(assign: np.ndarray, blobs_px: np.ndarray, whole: np.ndarray, camera: PinholeCamera):
-    """Step 4's result per point: ``(s, pixels, visible, partial)`` of :class:`ImageMeasurement`; ``s`` of the whole discs only."""
+    """Step 4's result per point: ``s``, ``pixels``, ``visible``, ``partial`` of :class:`ImageMeasurement`."""
     n = assign.size
     s, pixels, visible, partial = _nothing_seen(n)
     matched = assign >= 0

@@ -1,0 +1,75 @@
+"""``ukf``: the unscented Kalman filter on the exact flow (filterpy's ``UnscentedKalmanFilter``).
+
+The same model, options and interface as :class:`estimators.ekf.EKFEstimator`
+(``docs/filters.md``); only the prior differs: the sigma points go through
+the exact flow in one batched call, so the predicted mean is their weighted
+mean, not the closed form.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from estimators._checks import positive, scalar
+from estimators.base import EstimatorState, Measurement
+from estimators.ekf import EKFEstimator, remember
+
+
+class _ExactFlowUKF(UnscentedKalmanFilter):
+    """filterpy's UKF with its sigma points sent through the exact flow in one batched call."""
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = self.fx(sigmas, dt, **fx_args)
+
+
+class UKFEstimator(EKFEstimator):
+    """Unscented Kalman filter on the exact flow (filterpy's ``UnscentedKalmanFilter``, Merwe sigma points).
+
+    The same model, options and interface as :class:`EKFEstimator`; the prior
+    comes from the sigma points sent through the exact flow (``Q`` still the
+    linearized ``G Sigma G'`` of the velocity noise). ``alpha``, ``beta``,
+    ``kappa``: the sigma points' spread (``alpha`` small keeps them in front
+    of the camera under a large depth variance).
+    """
+
+    name = "ukf"
+    # The predicted mean is the sigma points' weighted mean, not the closed form: off by the
+    # unscented transform's error (~6e-6 relative over a 50 ms period at paper-sim's speeds).
+    exact = False
+
+    def __init__(self, geometry=None, *, alpha: float = 0.1, beta: float = 2.0, kappa: float = 0.0, **options):
+        super().__init__(geometry, **options)
+        self.alpha = positive("alpha", alpha)
+        self.beta = positive("beta", beta, allow_zero=True)
+        self.kappa = scalar("kappa", kappa)
+
+    def _ukf(self, dim_x: int, dim_z: int, hx=None) -> _ExactFlowUKF:
+        points = MerweScaledSigmaPoints(dim_x, alpha=self.alpha, beta=self.beta, kappa=self.kappa)
+        return _ExactFlowUKF(dim_x, dim_z, 1.0, hx, self._batched_flow, points)
+
+    def _batched_flow(self, sigmas, dt, qdot=None, theta=None):
+        return self._filter_flow(sigmas, qdot, theta, dt)
+
+    def predict(self, state: EstimatorState, qdot, theta, dt) -> EstimatorState:
+        """Filterpy's UKF predict: sigma points through the exact flow, plus ``Q`` (in the filter's coordinates)."""
+        psi, phi, P, _, Q = self._filter_prior(state, qdot, theta, dt)
+        ukf = self._ukf(psi.size, 1)
+        ukf.x, ukf.P, ukf.Q = phi, P, Q
+        ukf.predict(dt=float(dt), qdot=np.asarray(qdot, dtype=float), theta=float(theta))
+        psi_out, cov_out = self._from_filter(ukf.x, ukf.P)
+        return state.replace(psi=psi_out, cov=cov_out, memory=remember(state, qdot))
+
+    def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
+        """Filterpy's UKF update with the visible points (linear ``h``: the selection of their entries)."""
+        inputs = self._update_inputs(state, measurement)
+        if inputs is None:
+            return state
+        idx, values, R, phi, P = inputs
+        ukf = self._ukf(phi.size, idx.size, hx=lambda x: x[idx])
+        ukf.x, ukf.P = phi, P
+        ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)  # what predict() leaves for update()
+        ukf.update(values, R=R)
+        nis = float(ukf.y @ ukf.SI @ ukf.y)
+        return self._finish(state, ukf.x, ukf.P, nis, idx.size, seen=measurement.z is None)
