@@ -41,18 +41,26 @@ def _slope(substeps, errors) -> float:
     return float(-np.polyfit(np.log(substeps), np.log(errors), 1)[0])
 
 
+#: Sub-step counts in each scheme's asymptotic range, and the slope margin. Observed slopes over 30 such
+#: cases: euler 0.94 .. 1.06, rk4 3.81 .. 4.11, abm4 3.67 .. 3.86 (its RK4 start-up and corrector keep it
+#: a little under 4).
+SUBSTEPS = {"euler": ((1, 2, 4, 8, 16), 0.15), "rk4": ((1, 2, 4, 8), 0.3), "abm4": ((8, 16, 32, 64), 0.5)}
+
+
+def test_every_fixed_order_scheme_is_checked():
+    """Each registered estimator that declares an order and takes sub-steps has its convergence test."""
+    fixed = [n for n in estimators.names()
+             if estimators.spec(n)["order"] and not estimators.spec(n)["exact"] and "substeps" in
+             estimators.get(n).__init__.__code__.co_varnames]
+    assert fixed and set(fixed) <= set(SUBSTEPS), fixed
+
+
 @pytest.mark.parametrize("case", range(len(CASES)))
-@pytest.mark.parametrize(
-    "name, substeps, order, margin",
-    [
-        # observed slopes over 30 such cases: euler 0.94 .. 1.06, rk4 3.81 .. 4.11,
-        # abm4 3.67 .. 3.86 (its RK4 start-up and corrector keep it a little under 4)
-        ("euler", (1, 2, 4, 8, 16), 1, 0.15),
-        ("rk4", (1, 2, 4, 8), 4, 0.3),
-        ("abm4", (8, 16, 32, 64), 4, 0.5),
-    ],
-)
-def test_order_of_convergence(name, substeps, order, margin, case):
+@pytest.mark.parametrize("name", sorted(SUBSTEPS))
+def test_order_of_convergence(name, case):
+    """The fitted slope is the order the estimator declares (``properties()["order"]``)."""
+    substeps, margin = SUBSTEPS[name]
+    order = estimators.create(name).properties()["order"]
     psi, qdot, theta = CASES[case]
     exact = estimators.create("exact").propagate(psi, qdot, theta, DT)
     # the reference itself first: exact against the geometric flow, at round-off
@@ -103,3 +111,42 @@ def test_euler_one_step_is_psi_plus_dt_psi_dot(rng):
     psi, qdot, theta, dt = random_case(rng, 4)
     want = psi + dt * robot.psi_dot(psi, qdot, theta)
     np.testing.assert_allclose(estimators.create("euler").propagate(psi, qdot, theta, dt), want, rtol=0, atol=1e-15)
+
+
+def _tableaux():
+    from estimators.runge_kutta import RungeKuttaEstimator
+
+    def subclasses(cls):
+        for sub in cls.__subclasses__():
+            yield sub
+            yield from subclasses(sub)
+
+    return sorted({c for c in subclasses(RungeKuttaEstimator) if hasattr(c, "B")}, key=lambda c: c.name)
+
+
+#: Butcher's order conditions up to order 4: (the tree's elementary weight, 1 / its density).
+def _order_conditions(A, b, c):
+    A, b, c = np.asarray(A, dtype=float), np.asarray(b, dtype=float), np.asarray(c, dtype=float)
+    return {
+        1: [(b.sum(), 1.0)],
+        2: [(b @ c, 1 / 2)],
+        3: [(b @ c**2, 1 / 3), (b @ A @ c, 1 / 6)],
+        4: [(b @ c**3, 1 / 4), (b @ (c * (A @ c)), 1 / 8), (b @ A @ c**2, 1 / 12), (b @ A @ A @ c, 1 / 24)],
+    }
+
+
+@pytest.mark.parametrize("cls", _tableaux(), ids=lambda c: c.name)
+def test_runge_kutta_tableau_has_its_declared_order(cls):
+    """Each Runge-Kutta estimator's tableau is explicit, consistent (``c_i = sum_j a_ij``) and satisfies every
+    order condition up to its declared order and at least one of the next order fails (so it is not higher)."""
+    A, b, c = np.asarray(cls.A, dtype=float), np.asarray(cls.B, dtype=float), np.asarray(cls.C, dtype=float)
+    s = b.size
+    assert A.shape == (s, s) and c.shape == (s,)
+    assert np.allclose(np.triu(A), 0.0), "explicit: a_ij = 0 for j >= i"
+    np.testing.assert_allclose(A.sum(axis=1), c, atol=1e-15)
+    conditions = _order_conditions(A, b, c)
+    for p in range(1, cls.order + 1):
+        for got, want in conditions[p]:
+            assert got == pytest.approx(want, abs=1e-14), (p, got, want)
+    if cls.order + 1 in conditions:
+        assert any(abs(got - want) > 1e-6 for got, want in conditions[cls.order + 1])

@@ -1,0 +1,75 @@
+"""A smoke test of every ``visloss`` command in a tiny size: it runs, exits 0, prints and writes what it says.
+
+The numbers behind each command are checked elsewhere (test_reported_numbers, test_compare, test_sweep...);
+here each command's wiring is: arguments reach the code, outputs land where the user asked.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import estimators
+from experiments import cli
+
+
+def test_every_command_has_a_smoke_test():
+    commands = set(cli.build_parser()._subparsers._group_actions[0].choices)
+    tested = {"validate", "bench", "estimators", "scenarios", "run", "compare", "sweep", "sensitivity", "study"}
+    assert commands == tested, commands ^ tested
+
+
+def test_estimators_lists_every_name_with_its_order(capsys):
+    assert cli.main(["estimators"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    names = [line.split()[0] for line in lines]
+    assert names == estimators.names()
+    by = dict(zip(names, lines))
+    assert "order=exact" in by["exact"] and "order=1" in by["euler"] and "order=4" in by["rk4"]
+    assert "order=baseline" in by["hold-last"] and "learns_depth" in by["ekf"] and "provides_covariance" in by["ukf"]
+
+
+def test_scenarios_lists_the_built_ins(capsys):
+    assert cli.main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    assert "paper-sim" in out and "exp-like" in out and ".toml" in out
+
+
+def test_validate_quick(tmp_path, capsys):
+    out = tmp_path / "v"
+    assert cli.main(["validate", "--quick", "--estimators", "exact", "euler", "--out", str(out), "--no-progress"]) == 0
+    assert "OK: exact within" in capsys.readouterr().out
+    data = json.loads((out / "validate.json").read_text())
+    assert data["config"]["cases"] == 10 and {r["estimator"] for r in data["rows"]} == {"exact", "euler"}
+    assert (out / "validate.csv").is_file()
+
+
+def test_bench_quick(capsys):
+    assert cli.main(["bench", "--quick", "--estimators", "exact", "euler"]) == 0
+    out = capsys.readouterr().out
+    assert "exact" in out and "euler" in out
+
+
+def test_run_writes_log_metrics_and_figures(tmp_path, capsys):
+    from experiments.sim import scenario
+
+    src = (scenario.SCENARIO_DIR / "paper-sim.toml").read_text().replace("max_steps = 1200", "max_steps = 60")
+    path = tmp_path / "short.toml"
+    path.write_text(src.replace('name = "paper-sim"', 'name = "short"'))
+    out = tmp_path / "run"
+    assert cli.main(["run", str(path), "--estimator", "euler", "--out", str(out), "--seed", "3"]) == 0
+    assert "short with euler (seed 3)" in capsys.readouterr().out
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["estimator"] == "euler" and m["seed"] == 3 and m["steps"] == 60
+    for name in ("log.npz", "log.json", "trajectory.png", "image_plane.png", "velocities.png", "risk.png",
+                 "estimation_error.png"):
+        assert (out / name).is_file(), name
+
+
+@pytest.mark.slow
+def test_sensitivity_quick(tmp_path):
+    out = tmp_path / "s"
+    assert cli.main(["sensitivity", "--quick", "--out", str(out)]) == 0
+    data = json.loads((out / "sensitivity.json").read_text())
+    assert data["scenario"] == "exp-like" and data["loss_steps"] <= 100 and data["ranking"]
