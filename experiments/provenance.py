@@ -51,8 +51,8 @@ def versions() -> dict:
 def json_safe(obj: Any) -> Any:
     """``obj`` as plain JSON data: numpy scalars and arrays, tuples, paths and dataclasses converted,
     every non-finite float replaced by ``None``."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
+    if isinstance(obj, float):  # numpy's float64 too
+        return float(obj) if math.isfinite(obj) else None
     if obj is None or isinstance(obj, (str, bool, int)):
         return obj
     if isinstance(obj, dict):

@@ -50,10 +50,14 @@ import numpy as np
 import pytest
 
 import estimators
-import experiments.figures
-from experiments import cli, closed_loop, compare
-from experiments import scenario as scenarios
-from experiments.closed_loop import RunLog
+import experiments.plots.runs
+from experiments.sim import metrics
+from experiments import provenance
+from experiments import cli
+from experiments.sim import closed_loop
+from experiments.studies import compare
+from experiments.sim import scenario as scenarios
+from experiments.sim.runlog import RunLog
 
 REL = 1e-12
 REL_SLOPE = 1e-9
@@ -231,7 +235,7 @@ def test_metrics_json_is_what_the_log_says(busy_saved):
     sc, log, folder, returned = busy_saved
     arrays, meta, m = read_run(folder)
     assert set(m) == METRIC_KEYS and returned == m
-    assert closed_loop.metrics(log, sc) == m
+    assert metrics.run_metrics(log, sc) == m
     want_windows = hand_window_metrics(arrays, sc.camera.camera.pixels_per_unit)
     assert [(w["start_step"], w["length_steps"]) for w in m["loss_windows"]] == hand_windows(arrays["visible"])
     assert len(m["loss_windows"]) == len(want_windows) >= 5
@@ -266,7 +270,7 @@ def test_log_files_hold_the_run(busy_saved):
     again = RunLog.load(folder / "log.npz")
     assert (again.scenario, again.estimator, again.seed, again.timing, again.aborted) == ("busy", "euler", 7, log.timing, None)
     assert again.steps == 150
-    assert closed_loop.metrics(again, sc) == closed_loop.metrics(log, sc)
+    assert metrics.run_metrics(again, sc) == metrics.run_metrics(log, sc)
 
 
 def test_summary_row_is_what_the_log_says(busy_saved, tmp_path):
@@ -354,10 +358,10 @@ def hand_log(paper, t=T, visible=VISIBLE, s_err=S_ERR, z_err=Z_ERR, clearance_mi
 def test_hand_made_windows_and_errors(paper):
     log = hand_log(paper, nan_depth_at=6)
     assert hand_windows(log["visible"]) == [(0, 2), (3, 1), (5, 3), (10, 2)]
-    assert closed_loop.loss_windows(log["visible"]) == [(0, 2), (3, 1), (5, 3), (10, 2)]
-    s_err, z_err = closed_loop.estimation_errors(log, paper.camera.camera.pixels_per_unit)
+    assert metrics.loss_windows(log["visible"]) == [(0, 2), (3, 1), (5, 3), (10, 2)]
+    s_err, z_err = metrics.estimation_errors(log, paper.camera.camera.pixels_per_unit)
     assert s_err == pytest.approx(S_ERR, rel=REL) and z_err == pytest.approx(Z_ERR, rel=REL)
-    m = closed_loop.metrics(log, paper)
+    m = metrics.run_metrics(log, paper)
     assert [w["start_step"] for w in m["loss_windows"]] == [0, 3, 5, 10]
     for got, want in zip(m["loss_windows"], HAND_WINDOWS, strict=True):
         assert set(got) == WINDOW_KEYS
@@ -383,7 +387,7 @@ def test_hand_made_row(paper):
 
 def test_a_run_without_a_loss(paper):
     log = hand_log(paper, visible=["xx"] * len(T))
-    m = closed_loop.metrics(log, paper)
+    m = metrics.run_metrics(log, paper)
     assert m["loss_windows"] == []
     row = compare.row(log, paper)
     for key in ERROR_KEYS:
@@ -425,7 +429,7 @@ def test_one_window_of_two_steps(paper):
 def test_success_collision_and_abort(paper, clearance_min, final_px, aborted, success, collided, entered):
     log = hand_log(paper, clearance_min=clearance_min, final_px=final_px, aborted=aborted)
     assert paper.success_threshold_px == 1.0 and paper.control.collision.minus == 0.3
-    m = closed_loop.metrics(log, paper)
+    m = metrics.run_metrics(log, paper)
     assert (m["success"], m["collided"], m["entered_d_minus"], m["aborted"]) == (success, collided, entered, aborted)
     assert m["min_clearance_m"] == clearance_min and m["final_feature_error_px"] == final_px
     assert (m["saturated_steps"], m["pan_guard_steps"], m["steps"]) == (3, 2, 12)
@@ -463,7 +467,7 @@ def test_save_run_writes_the_three_files(paper, tmp_path):
     out = tmp_path / "a" / "b"
     m = closed_loop.save_run(log, paper, out)
     assert sorted(p.name for p in out.iterdir()) == ["log.json", "log.npz", "metrics.json"]
-    assert strict_json((out / "metrics.json").read_text()) == m == closed_loop.metrics(log, paper)
+    assert strict_json((out / "metrics.json").read_text()) == m == metrics.run_metrics(log, paper)
     assert strict_json((out / "log.json").read_text())["config"] == toml_source("paper-sim")
     assert closed_loop.save_run(log, paper, out) == m  # an existing folder is fine
 
@@ -496,10 +500,13 @@ def test_summary_files_are_strict_and_exact(paper, tmp_path):
 
 
 @pytest.mark.parametrize("value, expected", [(math.inf, None), (-math.inf, None), (math.nan, None), (1.5, 1.5),
-                                             (0.0, 0.0), (3, 3), (True, True), ("x", "x"), (None, None)])
+                                             (0.0, 0.0), (3, 3), (True, True), ("x", "x"), (None, None),
+                                             (np.float64("inf"), None), (np.float64(2.5), 2.5), (np.int64(4), 4),
+                                             (np.bool_(True), True)])
 def test_json_value(value, expected):
-    got = compare._json_value(value)
+    got = provenance.json_safe(value)
     assert got == expected and type(got) is type(expected)
+    assert provenance.json_safe({"a": [value, (value,)]}) == {"a": [expected, [expected]]}
 
 
 TABLE_ROW = {"scenario": "paper-sim", "estimator": "hold-last", "max_s_error_px": 1.23456, "rms_s_error_px": 0.000123456,
@@ -527,7 +534,7 @@ def test_format_table():
 @pytest.fixture
 def no_figures(monkeypatch):
     calls = []
-    monkeypatch.setattr(experiments.figures, "comparison_figures", lambda *a: calls.append(a))
+    monkeypatch.setattr(experiments.plots.runs, "comparison_figures", lambda *a: calls.append(a))
     return calls
 
 
@@ -575,9 +582,9 @@ def test_cli_compare_quick(tmp_path, monkeypatch, no_figures, capsys):
     assert manifest["command"] == ["visloss", "compare", "--quick"] and manifest["quick"] is True
     assert manifest["scenarios"] == [{**tomllib.loads(path.read_text()), "seed": 3, "max_steps": 25}]
     assert manifest["estimators"] == {n: json.loads(json.dumps(estimators.get(n).properties())) for n in ("exact", "hold-last")}
-    assert manifest["versions"] == compare.versions()
+    assert manifest["versions"] == provenance.versions()
     # (dirtiness can change while the test runs: other edits to the checkout)
-    assert set(manifest["git"]) == {"commit", "dirty"} and manifest["git"]["commit"] == compare.git_state()["commit"]
+    assert set(manifest["git"]) == {"commit", "dirty"} and manifest["git"]["commit"] == provenance.git_state()["commit"]
     (logs, built, fig_rows, fig_out), = no_figures
     assert fig_rows == rows and Path(fig_out) == out and [b.name for b in built] == ["small"]
     assert sorted(logs) == [("small", "exact"), ("small", "hold-last")]
@@ -683,13 +690,13 @@ def test_default_estimators(monkeypatch):
 
 
 def test_versions(monkeypatch):
-    v = compare.versions()
-    assert list(v) == ["python", "platform", *compare.PACKAGES]
+    v = provenance.versions()
+    assert list(v) == ["python", "platform", *provenance.PACKAGES]
     assert v["python"] == "%d.%d.%d" % sys.version_info[:3] and v["platform"] == platform.platform()
     assert v["numpy"] == np.__version__
     assert v["visloss"] == tomllib.loads((Path(__file__).parent.parent / "pyproject.toml").read_text())["project"]["version"]
-    monkeypatch.setattr(compare, "PACKAGES", ("numpy", "visloss-no-such-distribution"))
-    assert compare.versions() == {"python": v["python"], "platform": v["platform"], "numpy": np.__version__,
+    monkeypatch.setattr(provenance, "PACKAGES", ("numpy", "visloss-no-such-distribution"))
+    assert provenance.versions() == {"python": v["python"], "platform": v["platform"], "numpy": np.__version__,
                                   "visloss-no-such-distribution": None}
 
 
@@ -700,14 +707,14 @@ def _git(cwd: Path, *args: str) -> None:
 
 @pytest.mark.skipif(shutil.which("git") is None, reason="needs the git executable")
 def test_git_state(tmp_path, monkeypatch):
-    """In a scratch repository (``compare.__file__`` pointed into it): commit read from ``.git``, dirtiness."""
+    """In a scratch repository (``provenance.__file__`` pointed into it): commit read from ``.git``, dirtiness."""
     for var in ("GIT_DIR", "GIT_WORK_TREE", "GIT_INDEX_FILE", "GIT_OBJECT_DIRECTORY", "GIT_COMMON_DIR"):
         monkeypatch.delenv(var, raising=False)  # e.g. set by a git hook running the tests
     monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))  # never find a repository above tmp_path
     repo = tmp_path / "repo"
     (repo / "experiments").mkdir(parents=True)
-    monkeypatch.setattr(compare, "__file__", str(repo / "experiments" / "compare.py"))
-    assert compare.git_state() == {"commit": None, "dirty": None}  # not a git checkout
+    monkeypatch.setattr(provenance, "__file__", str(repo / "experiments" / "provenance.py"))
+    assert provenance.git_state() == {"commit": None, "dirty": None}  # not a git checkout
     _git(repo, "init", "-q")
     (repo / "tracked.txt").write_text("one\n")
     _git(repo, "add", "tracked.txt")
@@ -715,8 +722,8 @@ def test_git_state(tmp_path, monkeypatch):
     head = (repo / ".git" / "HEAD").read_text().strip()
     commit = (repo / ".git" / head.removeprefix("ref: ")).read_text().strip() if head.startswith("ref: ") else head
     assert len(commit) == 40
-    assert compare.git_state() == {"commit": commit, "dirty": False}
+    assert provenance.git_state() == {"commit": commit, "dirty": False}
     (repo / "untracked.txt").write_text("not counted\n")
-    assert compare.git_state() == {"commit": commit, "dirty": False}
+    assert provenance.git_state() == {"commit": commit, "dirty": False}
     (repo / "tracked.txt").write_text("two\n")
-    assert compare.git_state() == {"commit": commit, "dirty": True}
+    assert provenance.git_state() == {"commit": commit, "dirty": True}
