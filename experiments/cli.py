@@ -6,8 +6,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import traceback
 from pathlib import Path
+
+from experiments import provenance
 
 #: command -> module whose ``main(args)`` runs it
 COMMANDS = {
@@ -20,10 +24,29 @@ COMMANDS = {
 STUDIES = ("ts", "duration", "sources", "depth")
 
 
+def count(text: str) -> int:
+    """An argparse type: an integer >= 0 (a seed, a number of cases)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
+
+
+def positive(text: str) -> int:
+    """An argparse type: an integer >= 1 (a batch size, a number of workers)."""
+    value = count(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
 def _validate(sub) -> None:
     p = sub.add_parser("validate", help="every estimator against solve_ivp and the geometric ground truth")
-    p.add_argument("--cases", type=int, default=200, help="number of seeded random cases (default 200)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random cases (default 0)")
+    p.add_argument("--cases", type=positive, default=200, help="number of seeded random cases (default 200)")
+    p.add_argument("--seed", type=count, default=0, help="seed of the random cases (default 0)")
     p.add_argument("--out", default="results/validate", help="folder for validate.json/csv and figures")
     p.add_argument("--estimators", nargs="+", help="names to validate (default: all registered)")
     p.add_argument("--quick", action="store_true", help="10 random cases, for a smoke test")
@@ -32,8 +55,8 @@ def _validate(sub) -> None:
 
 def _bench(sub) -> None:
     p = sub.add_parser("bench", help="time per propagate, single and batched, next to solve_ivp")
-    p.add_argument("--batch", type=int, default=100_000, help="batch size B (default 1e5)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch", type=positive, default=100_000, help="batch size B (default 1e5)")
+    p.add_argument("--seed", type=count, default=0)
     p.add_argument("--estimators", nargs="+", help="names to time (default: all registered)")
     p.add_argument("--quick", action="store_true", help="B = 2000 (or a short sweep), for a smoke test")
     p.add_argument("--sweep", action="store_true", help="exact vs exact-jax point-steps/s for B = 1 .. 1e6")
@@ -44,7 +67,7 @@ def _run(sub) -> None:
     p.add_argument("scenario", help="a built-in scenario name (see `visloss scenarios`) or a TOML file")
     p.add_argument("--estimator", default="exact", help="registered estimator name (default exact)")
     p.add_argument("--out", default=None, help="output folder (default results/run-<scenario>-<estimator>)")
-    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--seed", type=count, default=None, help="override the scenario's seed")
     p.add_argument("--measurement", choices=["geometric", "image"], default=None,
                    help="exact projections, or rendered images through the pipeline of Fig. 5 (default: the scenario's)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -58,7 +81,7 @@ def _compare(sub) -> None:
     p.add_argument("--scenario", action="append", metavar="NAME_OR_PATH",
                    help="a built-in scenario or a TOML file; repeat for several (default: paper-sim and exp-like)")
     p.add_argument("--estimators", nargs="+", help="names to compare (default: every registered estimator)")
-    p.add_argument("--seed", type=int, default=None, help="override every scenario's seed")
+    p.add_argument("--seed", type=count, default=None, help="override every scenario's seed")
     p.add_argument("--quick", action="store_true", help="at most 600 steps per run (what CI runs)")
     p.add_argument("--measurement", choices=["geometric", "image"], default=None,
                    help="override every scenario's measurement (image: rendered frames through the pipeline)")
@@ -71,7 +94,7 @@ def _sweep(sub) -> None:
     p.add_argument("args", nargs="+", metavar="SPEC.toml | report DIR")
     p.add_argument("--out", default=None, help="sweep folder (default results/sweep-<name>)")
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster)")
-    p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
+    p.add_argument("--workers", type=positive, default=None, help="LocalCluster workers (default: one per core)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -91,6 +114,8 @@ def _sensitivity_and_study(sub) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="visloss", description="Visual features under total image loss (Folio & Cadenat, IROS 2008).")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the Python traceback of an error (also VISLOSS_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", required=True)
     _validate(sub)
     _bench(sub)
@@ -127,12 +152,14 @@ def run_summary(m: dict) -> str:
 
 def run_command(args) -> int:
     """``visloss run SCENARIO --estimator NAME --out DIR``: one closed-loop run, written to disk."""
+    import estimators
     from experiments.sim import closed_loop, scenario as scenarios
 
     sc = scenarios.load(args.scenario)
+    estimators.get(args.estimator)  # an unknown name fails here, listing the valid ones
     if args.measurement:
         sc = scenarios.with_fields(sc, measurement=args.measurement)
-    out = Path(args.out or f"results/run-{sc.name}-{args.estimator}")
+    out = provenance.check_output_folder(Path(args.out or f"results/run-{sc.name}-{args.estimator}"))
     log = closed_loop.run(sc, args.estimator, seed=args.seed, progress=True)
     m = closed_loop.save_run(log, sc, out)
     if not args.no_figures:
@@ -153,7 +180,7 @@ def run_command(args) -> int:
 
 def study_command(args) -> int:
     """``visloss study NAME``: run one study, print its rows, say where it wrote."""
-    out = Path(args.out or f"results/study-{args.study}")
+    out = provenance.check_output_folder(Path(args.out or f"results/study-{args.study}"))
     if args.study == "depth":
         from experiments.studies.depth import depth_study
 
@@ -177,6 +204,8 @@ def study_command(args) -> int:
 def scenarios_command(args) -> int:
     from experiments.sim import scenario
 
+    if not scenario.available():
+        raise ValueError(f"no built-in scenario found in {scenario.SCENARIO_DIR} (is the package installed whole?)")
     for name in scenario.available():
         print(f"{name:<12} {scenario.SCENARIO_DIR / (name + '.toml')}")
     return 0
@@ -196,11 +225,33 @@ def estimators_command(args) -> int:
 LOCAL = {"run": run_command, "study": study_command, "scenarios": scenarios_command, "estimators": estimators_command}
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def dispatch(args) -> int:
+    if getattr(args, "out", None) is not None:
+        provenance.check_output_folder(Path(args.out))  # before any work
     if args.command in LOCAL:
         return LOCAL[args.command](args)
     return importlib.import_module(COMMANDS[args.command]).main(args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The one error boundary: an expected failure (a bad scenario, spec, option or estimator name, an
+    unusable ``--out``, a missing file) ends in one line on stderr and exit code 2; Ctrl-C in one line and
+    130. ``--debug`` (or ``VISLOSS_DEBUG=1``) shows the traceback instead."""
+    args = build_parser().parse_args(argv)
+    debug = args.debug or os.environ.get("VISLOSS_DEBUG", "") not in ("", "0")
+    try:
+        return dispatch(args)
+    except KeyboardInterrupt:
+        if debug:
+            traceback.print_exc()
+        print("visloss: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, OSError) as exc:
+        if debug:
+            raise
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"visloss: error: {message}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

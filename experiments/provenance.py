@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import platform
 import subprocess
 import sys
@@ -97,6 +98,25 @@ def manifest(command: list[str] | None = None, **fields) -> dict:
     """What reproduces a result: the command line, ``fields`` (the inputs), versions and git state."""
     return {"command": list(command) if command is not None else ["visloss", *sys.argv[1:]], **fields,
             "versions": versions(), "git": git_state()}
+
+
+def check_output_folder(out: Path, option: str = "--out") -> Path:
+    """Check, before any work starts and without creating anything, that results can be written to ``out``:
+    it is a folder, or can be made as one, in a folder this process may write to.
+
+    Raises ``ValueError`` naming ``option``.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{option} {out}: exists and is not a folder")
+    base = out.absolute()
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise ValueError(f"{option} {out}: {base} is a file, not a folder")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {out}: cannot write in {base}")
+    return out
 
 
 def median_time(fn: Callable[[], Any], repeat: int, rounds: int = 5) -> float:

@@ -81,7 +81,8 @@ def test_a_users_scenario_file_and_a_bad_one(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(src.replace("max_steps = 1200", 'max_steps = "many"'))
     with pytest.raises(compare.scenarios.ScenarioError, match="max_steps"):
-        cli.main(["compare", "--scenario", str(bad), "--out", str(tmp_path / "never"), "--no-progress"])
+        compare.main(cli.build_parser().parse_args(["compare", "--scenario", str(bad), "--out", str(tmp_path / "never")]))
+    assert cli.main(["compare", "--scenario", str(bad), "--out", str(tmp_path / "never"), "--no-progress"]) == 2
     assert not (tmp_path / "never").exists()  # reported before anything ran
 
 
