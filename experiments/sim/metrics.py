@@ -28,7 +28,7 @@ ERROR_KEYS = ("max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_err
 
 def loss_windows(visible: np.ndarray) -> list[tuple[int, int]]:
     """``(start_step, length_steps)`` of each run of steps where the image is not fully available."""
-    lost = ~np.asarray(visible, dtype=bool).all(axis=1)
+    lost = ~np.all(visible, axis=1)
     windows, start = [], None
     for k, flag in enumerate(lost):
         if flag and start is None:
@@ -44,7 +44,8 @@ def loss_windows(visible: np.ndarray) -> list[tuple[int, int]]:
 def estimation_errors(log, pixels_per_unit: float) -> tuple[np.ndarray, np.ndarray]:
     """``||s - s~||`` in pixels and ``||z - z~||`` in metres, per step of a run's log."""
     s_err = np.linalg.norm(log["s"] - log["s_est"], axis=1) * pixels_per_unit
-    z_err = np.linalg.norm(np.nan_to_num(log["z"], nan=0.0) - log["z_est"], axis=1)
+    # a point behind the camera has no true depth (NaN): its estimated depth counts in full
+    z_err = np.linalg.norm(np.nan_to_num(log["z"]) - log["z_est"], axis=1)
     return s_err, z_err
 
 

@@ -101,13 +101,13 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
 
 
 def write_summary(rows: list[dict], out: Path) -> None:
-    """``summary.json`` (strict JSON: a non-finite value is ``null``) and ``summary.csv`` (floats as ``repr``)."""
+    """``summary.json`` (strict JSON: a non-finite value is ``null``) and ``summary.csv`` (the csv module
+    writes a float as its shortest round-trip ``repr``, ``None`` as an empty field, ``nan``/``inf`` as text)."""
     provenance.write_json(out / "summary.json", rows)
-    with open(out / "summary.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(ROW_KEYS))
+    with open(out / "summary.csv", "w", newline="") as fh:  # the csv module writes its own line ends
+        writer = csv.DictWriter(fh, fieldnames=list(ROW_KEYS), extrasaction="ignore")
         writer.writeheader()
-        for r in rows:
-            writer.writerow({k: ("" if r[k] is None else repr(r[k]) if isinstance(r[k], float) else r[k]) for k in ROW_KEYS})
+        writer.writerows(rows)
 
 
 def format_table(rows: list[dict]) -> str:
