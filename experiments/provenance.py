@@ -10,6 +10,8 @@ scalars and arrays become numbers and lists.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import hashlib
 import json
 import math
 import os
@@ -36,6 +38,26 @@ def git_state() -> dict:
         return {"commit": commit, "dirty": dirty}
     except (OSError, subprocess.CalledProcessError):
         return {"commit": None, "dirty": None}
+
+
+@functools.lru_cache(maxsize=1)
+def source_sha256() -> str:
+    """SHA-256 of the package's Python source (the four packages' ``.py`` files, by path and content)."""
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for pkg in ("robot", "estimators", "control", "experiments"):
+        for path in sorted((root / pkg).rglob("*.py")):
+            digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def code_state() -> dict:
+    """The code a result was computed with: visloss's version, the git commit and dirtiness, the source hash."""
+    try:
+        version = metadata.version("visloss")
+    except metadata.PackageNotFoundError:
+        version = None
+    return {"visloss": version, **git_state(), "source_sha256": source_sha256()}
 
 
 def versions() -> dict:

@@ -197,7 +197,11 @@ def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dic
         axes[1].bar(x + j * width, us, width, label=sname)
     for ax, lab in ((axes[0], "RMS ||s - s~|| while lost [px]"), (axes[1], "estimator time per step [us]")):
         ax.set_xticks(x + width * (len(scen) - 1) / 2, names, rotation=30, ha="right")
-        ax.set_yscale("log")
+        heights = [b.get_height() for b in ax.patches]
+        if any(h > 0 and np.isfinite(h) for h in heights):  # a log axis needs one positive value
+            ax.set_yscale("log")
+        else:
+            ax.text(0.5, 0.5, "no value (no image loss in these runs)", transform=ax.transAxes, ha="center")
         ax.set_ylabel(lab)
         ax.grid(True, axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)

@@ -25,6 +25,8 @@ bit-identical between reruns with the same seed.
 from __future__ import annotations
 
 import csv
+import math
+import shutil
 import sys
 from pathlib import Path
 
@@ -37,6 +39,8 @@ from experiments.sim.runlog import RunLog
 
 DEFAULT_SCENARIOS = ("paper-sim", "exp-like")
 QUICK_MAX_STEPS = 600
+#: The file beside each stored run that says what it was run with (:func:`fingerprint`).
+FINGERPRINT = "run.json"
 ROW_KEYS = ("scenario", "estimator", "max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m",
             "rms_z_error_m", "drift_px_per_s", "us_per_step", "success", "final_feature_error_px", "min_clearance_m",
             "collided", "steps", "loss_steps", "aborted")
@@ -58,14 +62,12 @@ def row(log: RunLog, sc: scenarios.Scenario) -> dict:
     return {k: out[k] for k in ROW_KEYS}
 
 
-def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick: bool = False,
-                seed: int | None = None, progress: bool = True, argv: list[str] | None = None,
-                measurement: str | None = None) -> list[dict]:
-    """Run every scenario (given as parsed TOML dicts) with every estimator; write everything into ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+def build_scenarios(sources: list[dict], quick: bool = False, seed: int | None = None,
+                    measurement: str | None = None) -> list[scenarios.Scenario]:
+    """Every scenario as the comparison runs it (``--quick``, ``--seed``, ``--measurement`` applied), each
+    checked before anything runs."""
     built = []
-    for src in scenario_sources:
+    for src in sources:
         src = dict(src)
         if quick:
             src["max_steps"] = min(int(src.get("max_steps", QUICK_MAX_STEPS)), QUICK_MAX_STEPS)
@@ -73,27 +75,99 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
             src["seed"] = seed
         if measurement is not None:
             src["measurement"] = measurement
-        built.append(scenarios.from_dict(src))  # every scenario is checked before anything runs
+        built.append(scenarios.from_dict(src))
+    return built
+
+
+def fingerprint(sc: scenarios.Scenario, name: str) -> dict:
+    """What a run's numbers depend on: the scenario as run (seed and steps included), the estimator and what it
+    declares, and the code (version, commit and a hash of the package's source). A stored run is reused only
+    when its fingerprint is this one."""
+    return provenance.json_safe({"scenario": scenarios.to_config(sc), "seed": sc.seed, "estimator": name,
+                                 "properties": dict(_estimators.spec(name).properties), "code": provenance.code_state()})
+
+
+def error_row(sc: scenarios.Scenario, name: str, message: str) -> dict:
+    """The row of a run that raised instead of finishing: no numbers, ``aborted`` says why."""
+    out = dict.fromkeys(ROW_KEYS, math.nan)
+    out.update(scenario=sc.name, estimator=name, success=False, collided=False, steps=0, loss_steps=0,
+               aborted=f"error: {message}")
+    return out
+
+
+def run_one(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLog | None, dict, bool]:
+    """``(log, row, reused)``: the stored run if its fingerprint matches, else a new run written to ``folder``.
+    A run that raises an expected error (a ``ValueError``: a bad start, an overflow) gets an error row."""
+    stamp = fingerprint(sc, name)
+    try:
+        if provenance.read_json(folder / FINGERPRINT) == stamp:
+            log = RunLog.load(folder / "log.npz")
+            return log, row(log, sc), True
+    except (OSError, ValueError, KeyError):
+        pass  # nothing stored, or from another configuration: run it
+    (folder / FINGERPRINT).unlink(missing_ok=True)
+    try:
+        log = closed_loop.run(sc, name)
+    except ValueError as exc:
+        return None, error_row(sc, name, str(exc).splitlines()[0]), False
+    closed_loop.save_run(log, sc, folder)
+    provenance.write_json(folder / FINGERPRINT, stamp)  # last: a run is stored once this exists
+    return log, row(log, sc), False
+
+
+def set_aside_stale(out: Path, jobs) -> list[Path]:
+    """Move the runs under ``out/runs`` that are not part of this comparison to ``out/stale/``."""
+    keep = {(sc.name, name) for sc, name in jobs}
+    moved = []
+    for folder in sorted((out / "runs").glob("*/*")):
+        if folder.is_dir() and (folder.parent.name, folder.name) not in keep:
+            dest = out / "stale" / folder.parent.name / folder.name
+            shutil.rmtree(dest, ignore_errors=True)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            folder.rename(dest)
+            moved.append(dest)
+    return moved
+
+
+def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick: bool = False,
+                seed: int | None = None, progress: bool = True, argv: list[str] | None = None,
+                measurement: str | None = None) -> list[dict]:
+    """Run every scenario (given as parsed TOML dicts) with every estimator; write everything into ``out``.
+
+    A rerun into the same ``out`` reuses every stored run whose :func:`fingerprint` matches and sets aside
+    (``out/stale/``) those that are not part of this comparison. Interrupted (Ctrl-C), it writes the rows it
+    has, then lets the interruption through.
+    """
+    out = Path(out)
+    built = build_scenarios(scenario_sources, quick, seed, measurement)
     for name in names:
         _estimators.get(name)  # unknown names fail here, listing the valid ones
+    out.mkdir(parents=True, exist_ok=True)
     jobs = [(sc, name) for sc in built for name in names]
+    stale = set_aside_stale(out, jobs)
     iterator = jobs
     if progress:
         from tqdm import tqdm
 
         iterator = tqdm(jobs, desc="compare", unit="run")
-    rows, logs = [], {}
-    for sc, name in iterator:
-        log = closed_loop.run(sc, name)
-        closed_loop.save_run(log, sc, out / "runs" / sc.name / name)
-        logs[(sc.name, name)] = log
-        rows.append(row(log, sc))
-    write_summary(rows, out)
+    rows, logs, reused = [], {}, 0
     manifest = provenance.manifest(
         argv if argv is not None else sys.argv, quick=quick,
         estimators={n: dict(_estimators.spec(n).properties) for n in names},
         scenarios=[sc.source | {"seed": sc.seed, "max_steps": sc.max_steps} for sc in built])
-    provenance.write_json(out / "manifest.json", manifest)
+    try:
+        for sc, name in iterator:
+            log, r, was_reused = run_one(sc, name, out / "runs" / sc.name / name)
+            reused += was_reused
+            if log is not None:
+                logs[(sc.name, name)] = log
+            rows.append(r)
+    except KeyboardInterrupt:
+        write_summary(rows, out)
+        provenance.write_json(out / "manifest.json", {**manifest, "interrupted_after_runs": len(rows)})
+        raise
+    write_summary(rows, out)
+    provenance.write_json(out / "manifest.json", {**manifest, "reused_runs": reused, "set_aside": [str(p) for p in stale]})
     from experiments.plots.runs import comparison_figures
 
     comparison_figures(logs, built, rows, out)
@@ -135,5 +209,10 @@ def main(args) -> int:
     rows = run_compare(sources, names, out, quick=quick, seed=args.seed, progress=not args.no_progress,
                        argv=["visloss", *sys.argv[1:]], measurement=None if args.replay else args.measurement)
     print(format_table(rows))
+    stored = provenance.read_json(out / "manifest.json") if (out / "manifest.json").is_file() else {}
+    if stored.get("reused_runs"):
+        print(f"\nreused {stored['reused_runs']} of {len(rows)} runs stored in {out}/runs (same configuration and code)")
+    for path in stored.get("set_aside", ()):
+        print(f"set aside {path}: not part of this comparison")
     print(f"\nwrote {out}/ (summary.csv, summary.json, manifest.json, runs/, figures)")
     return 0
