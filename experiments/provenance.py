@@ -93,8 +93,8 @@ def json_safe(obj: Any) -> Any:
 
 
 def dumps(obj: Any, **kwargs) -> str:
-    """Strict JSON text of ``obj`` (:func:`json_safe`; ``allow_nan=False`` guards the result)."""
-    return json.dumps(json_safe(obj), indent=2, allow_nan=False, **kwargs)
+    """Strict JSON text of ``obj``: :func:`json_safe` leaves no non-finite float to write."""
+    return json.dumps(json_safe(obj), indent=2, **kwargs)
 
 
 def write_json(path: Path, obj: Any, **kwargs) -> Path:

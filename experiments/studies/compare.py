@@ -179,7 +179,7 @@ def write_summary(rows: list[dict], out: Path) -> None:
     writes a float as its shortest round-trip ``repr``, ``None`` as an empty field, ``nan``/``inf`` as text)."""
     provenance.write_json(out / "summary.json", rows)
     with open(out / "summary.csv", "w", newline="") as fh:  # the csv module writes its own line ends
-        writer = csv.DictWriter(fh, fieldnames=list(ROW_KEYS), extrasaction="ignore")
+        writer = csv.DictWriter(fh, fieldnames=list(ROW_KEYS))
         writer.writeheader()
         writer.writerows(rows)
 
