@@ -30,7 +30,7 @@ from estimators.base import Estimator
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
 from robot.landmark import Landmark, project
 
-from conftest import GEOMETRIES, SEED
+from helpers import GEOMETRIES, SEED
 
 G = PAPER_SIM_GEOMETRY
 

@@ -12,7 +12,7 @@ import pytest
 import estimators
 import robot
 
-from conftest import random_case
+from helpers import random_case
 
 DT = 0.5  # long enough that RK4's error stays far above round-off (>= 1e-10 here)
 

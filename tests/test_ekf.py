@@ -16,7 +16,7 @@ from experiments.sim import closed_loop, consistency as depth_study
 from experiments.sim import scenario as scenarios
 from experiments.sim.scenario import ScenarioError
 
-from conftest import GEOMETRIES, make_estimator, random_case, rel_err
+from helpers import GEOMETRIES, make_estimator, random_case, rel_err
 
 FILTERS = ("ekf", "ukf")
 

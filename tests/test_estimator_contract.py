@@ -15,7 +15,7 @@ import estimators
 import robot
 from estimators import DepthCrossingError
 
-from conftest import (
+from helpers import (
     GEOMETRIES,
     REFERENCE_TIER,
     geometric_reference,
@@ -84,7 +84,7 @@ def test_against_both_references(name, geometry_name, rng):
         ivp = ivp_reference(psi, qdot, theta, dt, geometry, f)
         # the references agree with each other far below any tolerance (observed 2.4e-13)
         assert rel_err(ivp, geo) < 1e-11
-        tol = tolerance(name, dt)  # see ESTIMATOR_TOLERANCE in conftest.py
+        tol = tolerance(name, dt)  # see ESTIMATOR_TOLERANCE in helpers.py
         err = max(rel_err(out, geo), rel_err(out, ivp))
         assert err <= tol, f"case {k}: n={n}, qdot={qdot}, theta={theta}, dt={dt}: err {err:.2e} > {tol:.1e}"
 

@@ -12,7 +12,7 @@ import estimators
 import robot
 from estimators.exact import flow_coefficients
 
-from conftest import (
+from helpers import (
     GEOMETRIES,
     SINGULAR_QDOTS,
     geometric_reference,

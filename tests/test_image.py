@@ -29,7 +29,7 @@ from robot.sim.render import RenderStyle, layout_of, render
 from robot.sim.vision import CameraSensor, ImageFailure
 from robot.sim.world import CircularObstacle, Wall, World, segment_blocked
 
-from conftest import SEED
+from helpers import SEED
 
 SC = scenarios.load("paper-sim")
 CAM = SC.camera.camera

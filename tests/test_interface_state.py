@@ -10,7 +10,7 @@ import pytest
 import estimators
 from estimators import EstimatorState, Measurement
 
-from conftest import random_case
+from helpers import random_case
 
 NAMES = estimators.names()
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 import estimators
 import robot
 
-from conftest import rel_err, xz_invariant
+from helpers import rel_err, xz_invariant
 
 
 def _settings(max_examples):

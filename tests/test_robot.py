@@ -11,7 +11,7 @@ import pytest
 import robot
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
 
-from conftest import GEOMETRIES, random_case, random_state
+from helpers import GEOMETRIES, random_case, random_state
 
 THETAS = np.linspace(-math.pi, math.pi, 37)
 GEOMETRY_LIST = [

@@ -22,7 +22,7 @@ from robot.sim.sonar import SonarRing
 from robot.sim.vision import CameraSensor, ImageFailure
 from robot.sim.world import CircularObstacle, Wall, World
 
-from conftest import SEED
+from helpers import SEED
 
 # --------------------------------------------------------------------------------------------
 # sonar ring

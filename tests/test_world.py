@@ -20,7 +20,7 @@ from robot.sim.sonar import SonarRing
 from robot.sim.vision import CameraSensor, ImageFailure
 from robot.sim.world import CircularObstacle, Wall, World, cone_range, segment_blocked
 
-from conftest import SEED
+from helpers import SEED
 
 RADIUS = 0.2
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 import estimators as _estimators
-from experiments.plots.style import estimator_color, pyplot as _pyplot
+from experiments.plots.studies import duration_figure, sources_figure, ts_figure
 from experiments.sim import scenario as scenarios
 from experiments.sim.open_loop import ErrorSources, Motion, loss_motion, reconstruct, synthetic_motion
 from experiments.sim.scenario import Calibration
@@ -52,21 +52,8 @@ def ts_study(out: Path, names=None, quick: bool = False, progress: bool = True) 
             rows.append({"estimator": name, "T_s": T, "final_s_error_px": errs[-1], "max_s_error_px": float(np.nanmax(s_err))})
         usable = [(T, e) for T, e in zip(periods, errs) if e > 1e-9]  # above round-off of ~1e-12 px
         slopes[name] = float(np.polyfit(np.log([T for T, _ in usable]), np.log([e for _, e in usable]), 1)[0]) if len(usable) >= 2 else None
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    for name in _names(names):
-        T = [r["T_s"] for r in rows if r["estimator"] == name]
-        e = [max(r["final_s_error_px"], 1e-16) for r in rows if r["estimator"] == name]
-        slope = slopes[name]
-        ax.loglog(T, e, "o-", color=estimator_color(name),
-                  label=f"{name} (slope {slope:.2f})" if slope is not None else f"{name} (round-off)")
-    ax.set_xlabel("sampling period T_s [s]")
-    ax.set_ylabel(f"||s - s~|| after {horizon:.0f} s of loss [px]")
-    ax.set_title("Open-loop accuracy vs T_s (noise-free)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
     data = {"horizon_s": horizon, "periods_s": periods, "slopes": slopes, "rows": rows}
-    write_study(Path(out), "ts", data, rows, fig)
+    write_study(Path(out), "ts", data, rows, ts_figure(rows, slopes, horizon))
     return data
 
 
@@ -90,20 +77,8 @@ def duration_study(out: Path, names=None, quick: bool = False, progress: bool = 
             rows.append({"estimator": name, "duration_s": d, "mean_s_error_px": float(np.nanmean(e)),
                          "p50_s_error_px": float(np.nanpercentile(e, 50)), "p95_s_error_px": float(np.nanpercentile(e, 95)),
                          "lost_draws": int(np.isnan(e).sum())})
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    for name in _names(names):
-        r = [x for x in rows if x["estimator"] == name]
-        d = [x["duration_s"] for x in r]
-        (line,) = ax.loglog(d, [x["p50_s_error_px"] for x in r], "o-", label=name, color=estimator_color(name))
-        ax.fill_between(d, [x["p50_s_error_px"] for x in r], [x["p95_s_error_px"] for x in r], color=line.get_color(), alpha=0.15)
-    ax.set_xlabel("occlusion duration [s]")
-    ax.set_ylabel("||s - s~|| at its end [px] (median, band to 95th pct.)")
-    ax.set_title(f"Error vs occlusion duration, exp-like error sources ({draws} draws)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
     data = {"draws": draws, "durations_s": durations, "sources": dataclasses.asdict(sources), "rows": rows}
-    write_study(Path(out), "duration", data, rows, fig)
+    write_study(Path(out), "duration", data, rows, duration_figure(rows, draws))
     return data
 
 
@@ -138,20 +113,6 @@ def sources_study(out: Path, names=None, quick: bool = False, progress: bool = T
             rms = np.sqrt(np.nanmean(s_err**2, axis=1))
             rows.append({"estimator": name, "source": label, "rms_s_error_px": float(np.nanmean(rms)),
                          "max_s_error_px": float(np.nanmax(s_err))})
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(9, 4.5))
-    labels = list(variants)
-    width = 0.8 / max(1, len(names))
-    x = np.arange(len(labels))
-    for j, name in enumerate(names):
-        vals = [next(r["rms_s_error_px"] for r in rows if r["estimator"] == name and r["source"] == lab) for lab in labels]
-        ax.bar(x + j * width, np.maximum(vals, 1e-16), width, label=name, color=estimator_color(name))
-    ax.set_xticks(x + width * (len(names) - 1) / 2, labels, rotation=30, ha="right")
-    ax.set_yscale("log")
-    ax.set_ylabel(f"RMS ||s - s~|| over a {duration:.0f} s loss [px]")
-    ax.set_title("Contribution of each error source, one at a time (exp-like motion)")
-    ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=7, ncol=3)
     data = {"duration_s": duration, "draws": draws, "rows": rows}
-    write_study(Path(out), "sources", data, rows, fig)
+    write_study(Path(out), "sources", data, rows, sources_figure(rows, duration))
     return data

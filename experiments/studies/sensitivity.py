@@ -146,9 +146,9 @@ def scenario_motion(scenario: scenarios.Scenario, max_steps: int = 300) -> Motio
 
 
 def main(args) -> int:
-    from experiments.plots.style import pyplot, save_figure
+    from experiments.plots.studies import sensitivity_figure
+    from experiments.plots.style import save_figure
 
-    plt = pyplot()
     sc = scenarios.load(args.scenario)
     motion = scenario_motion(sc, 100 if args.quick else 300)
     J = jacobians(sc, motion)
@@ -166,18 +166,7 @@ def main(args) -> int:
         w = csv.writer(fh)
         w.writerow(["t"] + list(c))
         w.writerows([[float(t[i])] + [float(c[k][i]) for k in c] for i in range(t.size)])
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    axes[0].barh(ranking[::-1], [max(final[k], 1e-16) for k in ranking[::-1]])
-    axes[0].set_xscale("log")
-    axes[0].set_xlabel(f"predicted ||s - s~|| after {t[-1]:.1f} s of loss [px]")
-    axes[0].set_title(f"{sc.name}: error sources, ranked (first order)")
-    for k in ranking:
-        axes[1].semilogy(t, np.maximum(c[k], 1e-16), label=k)
-    axes[1].set_xlabel("time since the loss began [s]")
-    axes[1].set_ylabel("contribution to ||s - s~|| [px]")
-    axes[1].grid(True, which="both", alpha=0.3)
-    axes[1].legend(fontsize=7)
-    save_figure(fig, out, "sensitivity")
+    save_figure(sensitivity_figure(t, c, sc.name), out, "sensitivity")
     for r in rows:
         print(f"{r['source']:<18} after {t[-1]:5.1f} s: {r['final_px']:10.4g} px   rms {r['rms_px']:10.4g} px")
     print(f"wrote {out}/")

@@ -108,9 +108,9 @@ def format_table(rows: list[ValidationRow]) -> str:
 
 
 def write_results(rows: list[ValidationRow], orders: dict, out: Path, config: dict) -> list[Path]:
-    from experiments.plots.style import pyplot, save_figure
+    from experiments.plots.studies import validate_figures
+    from experiments.plots.style import save_figure
 
-    plt = pyplot()
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "validate.json", out / "validate.csv"]
     provenance.write_json(paths[0], {"config": config, "rows": [asdict(r) for r in rows], "convergence": orders})
@@ -118,20 +118,9 @@ def write_results(rows: list[ValidationRow], orders: dict, out: Path, config: di
     lines = [",".join(keys)] + [",".join(str(asdict(r)[k]) for k in keys) for r in rows]
     paths[1].write_text("\n".join(lines) + "\n")
 
-    fig, ax = plt.subplots(figsize=(5.5, 4))
-    for name, points in orders.items():
-        if points:
-            m, e = np.array(points).T
-            ax.loglog(0.5 / m, np.maximum(e, 1e-17), "o-", label=name)
-    ax.set_xlabel("step size h [s] (period 0.5 s)")
-    ax.set_ylabel("max relative error vs geometric truth")
-    ax.set_title("Convergence of the numerical schemes")
-    ax.grid(True, which="both", alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend()
-    else:
-        ax.text(0.5, 0.5, "no estimator with sub-steps validated", transform=ax.transAxes, ha="center")
-    return paths + save_figure(fig, out, "convergence")
+    for stem, fig in validate_figures(orders).items():
+        paths += save_figure(fig, out, stem)
+    return paths
 
 
 def main(args) -> int:
