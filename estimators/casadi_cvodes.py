@@ -12,6 +12,10 @@ of points and reused.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
 from functools import lru_cache
 
 import numpy as np
@@ -54,6 +58,29 @@ def _integrator(n: int, Dx: float, Cx: float, Cy: float, f: float, rtol: float, 
     return ca.integrator("visloss_cvodes", "cvodes", dae, 0.0, 1.0, opts)
 
 
+@contextlib.contextmanager
+def native_output_captured():
+    """Collect what C code writes to the process's stdout and stderr (CVODES prints its warnings there,
+    past Python's ``sys.stderr``); yields a list that holds the captured lines afterwards."""
+    lines: list[str] = []
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(AttributeError, ValueError, OSError):
+            stream.flush()
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        saved = [os.dup(1), os.dup(2)]
+        try:
+            os.dup2(sink.fileno(), 1)
+            os.dup2(sink.fileno(), 2)
+            yield lines
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            sink.seek(0)
+            lines.extend(sink.read().decode(errors="replace").splitlines())
+
+
 class CasadiEstimator(Estimator):
     """CVODES (Adams, functional iteration) through CasADi; tolerances default to 1e-12."""
 
@@ -77,7 +104,9 @@ class CasadiEstimator(Estimator):
         par = np.concatenate([np.broadcast_to(qdot, (B, 3)), np.broadcast_to(dt, (B,))[:, None]], axis=1)
         # CasADi evaluates column-wise: one call for the whole batch.
         try:
-            xf = F(x0=x0.T, p=par.T)["xf"]
+            with native_output_captured() as said:
+                xf = F(x0=x0.T, p=par.T)["xf"]
         except RuntimeError as exc:
-            raise_if_depth_crossing(psi, qdot, theta, dt, g, self.f, exc)
+            solver = f"; CVODES: {said[-1].strip()}" if said else ""
+            raise_if_depth_crossing(psi, qdot, theta, dt, g, self.f, RuntimeError(f"{exc}{solver}"))
         return np.asarray(xf).T[:, :n3].copy()

@@ -216,3 +216,20 @@ def test_every_json_a_run_and_a_compare_write_is_strict(tmp_path, capsys):
     for f in files:
         _strict(f)
     assert _strict(out / "metrics.json")["min_clearance_m"] is None
+
+
+def test_casadi_native_output_is_captured(capfd):
+    """CVODES prints its own warnings from C, past sys.stderr: none reach the terminal, the error says it all."""
+    import numpy as np
+
+    import estimators
+    from estimators import DepthCrossingError
+
+    est = estimators.create("casadi")
+    with pytest.raises(DepthCrossingError, match="crosses the camera plane"):
+        est.propagate(np.array([0.3, 0.2, 0.05]), np.array([0.5, 0.5, 0.5]), 0.0, 0.2)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+    # a good call still works and prints nothing
+    assert np.isfinite(est.propagate(np.array([0.0, 0.5, 0.2]), np.array([1.0, 1.0, 0.0]), 0.0, 0.2)).all()
+    assert capfd.readouterr() == ("", "")
