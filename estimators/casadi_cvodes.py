@@ -13,6 +13,7 @@ of points and reused.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import sys
 import tempfile
@@ -60,9 +61,11 @@ def _integrator(n: int, Dx: float, Cx: float, Cy: float, f: float, rtol: float, 
 
 @contextlib.contextmanager
 def native_output_captured():
-    """Collect what C code writes to the process's stdout and stderr (CVODES prints its warnings there,
-    past Python's ``sys.stderr``); yields a list that holds the captured lines afterwards."""
+    """Collect what the solver prints: CasADi sends CVODES's warnings through Python's ``sys.stdout`` and
+    ``sys.stderr``, and C code may write to file descriptors 1 and 2 directly; both are caught. Yields a
+    list that holds the captured lines afterwards."""
     lines: list[str] = []
+    text = io.StringIO()
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(AttributeError, ValueError, OSError):
             stream.flush()
@@ -71,14 +74,15 @@ def native_output_captured():
         try:
             os.dup2(sink.fileno(), 1)
             os.dup2(sink.fileno(), 2)
-            yield lines
+            with contextlib.redirect_stdout(text), contextlib.redirect_stderr(text):
+                yield lines
         finally:
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)
             for fd in saved:
                 os.close(fd)
             sink.seek(0)
-            lines.extend(sink.read().decode(errors="replace").splitlines())
+            lines.extend(text.getvalue().splitlines() + sink.read().decode(errors="replace").splitlines())
 
 
 class CasadiEstimator(Estimator):
