@@ -333,3 +333,24 @@ def test_same_seed_same_numbers():
     c = closed_loop.run(sc, "exact", seed=1)
     assert c.seed == 1
     assert not np.array_equal(a["s_est"][:20], c["s_est"][:20])
+
+
+def test_a_run_ends_on_the_step_its_estimate_has_settled(paper):
+    """The stop rule, recomputed from the log: the run's last SETTLE_STEPS steps are the first such run of
+    steps whose *used* estimate (``s_est``, before the period's prediction) is within ``stop_threshold_px``
+    of ``s*`` in the range of ``L(s*)``; one step more or fewer is a bug in the loop."""
+    from robot.interaction import interaction_matrix
+
+    sc, log, m = paper
+    s_star, z_star = sc.desired_features()
+    model, f_model = sc.model_geometry()
+    L = interaction_matrix(s_star, z_star, f_model)
+    projector = L @ np.linalg.pinv(L)  # independent of the controller's own pseudo-inverse
+    px = sc.camera.camera.pixels_per_unit
+    believed = np.array([np.linalg.norm(projector @ (s - s_star)) * px for s in log["s_est"]])
+    threshold = sc.stop_threshold_px or sc.success_threshold_px
+    inside = believed < threshold
+    k = closed_loop.SETTLE_STEPS
+    assert m["steps"] < sc.max_steps and inside[-k:].all()
+    first = next(i for i in range(k - 1, log.steps) if inside[i - k + 1 : i + 1].all())
+    assert first == log.steps - 1

@@ -116,8 +116,9 @@ class _Loop:
         self.times["estimator"] += time.perf_counter() - c0
         return True
 
-    def finished(self, k: int, mu_coll: float) -> bool:
-        """The hand occlusion's trigger (Fig. 6), then whether the robot believes the task done."""
+    def finished(self, k: int, mu_coll: float, s_est: np.ndarray) -> bool:
+        """The hand occlusion's trigger (Fig. 6), then whether the robot believes the task done from the
+        features ``s_est`` it used this step."""
         sc = self.sc
         if sc.hand_occlusion is not None and self.hand_from is None:
             # Fig. 6: the hand comes as the control switches back from the avoidance.
@@ -128,7 +129,6 @@ class _Loop:
         # the true features, which differ under a hand occlusion by the estimation error. Only the part
         # of the error in the range of L(s*) can be servoed away (eq. 7): noise in the last measurement
         # leaves a residual outside it that no camera motion removes.
-        s_est, _ = split_psi(self.cstate.estimate.psi)
         believed_px = float(np.linalg.norm(self.servoable @ (s_est - self.s_star)) * self.px)
         self.settled = self.settled + 1 if believed_px < (sc.stop_threshold_px or sc.success_threshold_px) else 0
         return self.settled >= SETTLE_STEPS
@@ -143,6 +143,7 @@ class _Loop:
         obs, sonar, sensors = sensed
         c1 = time.perf_counter()
         out, self.cstate = self.controller.command(self.cstate, sensors, sc.sample_period)
+        s_est = split_psi(self.cstate.estimate.psi)[0]  # the estimate used this step (predict replaces it)
         c2 = time.perf_counter()
         applied = sc.limits.apply(out.command, self.platform.qdot, sc.sample_period)
         clearance = sc.world.clearance(self.platform.pose[:2], sc.limits.radius)
@@ -155,7 +156,7 @@ class _Loop:
             return False
         self.times["simulator"] += (c1 - c0) + (time.perf_counter() - c3)
         self.times["controller"] += c2 - c1
-        return not self.finished(k, out.mu_coll)
+        return not self.finished(k, out.mu_coll, s_est)
 
     def log(self, label: str, seed: int) -> RunLog:
         arrays = {k: np.asarray(v) for k, v in self.rows.items()}
