@@ -436,8 +436,16 @@ class FilterMemory:
 
 
 def filter_memory(state: EstimatorState) -> FilterMemory:
-    """The state's :class:`FilterMemory`; a state made by another estimator (or by hand) has none yet."""
-    return state.memory if isinstance(state.memory, FilterMemory) else FilterMemory()
+    """The state's :class:`FilterMemory`; a mapping with its field names (a state made by hand) is read into
+    one, and a state made by another estimator has none yet."""
+    memory = state.memory
+    if isinstance(memory, FilterMemory):
+        return memory
+    names = {f.name for f in dataclasses.fields(FilterMemory)}
+    known = {k: v for k, v in dict(memory or {}).items() if k in names}
+    if "qdot_history" in known:
+        known["qdot_history"] = tuple(known["qdot_history"])
+    return FilterMemory(**known)
 
 
 def remember(state: EstimatorState, qdot) -> FilterMemory:

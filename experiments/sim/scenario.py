@@ -173,10 +173,16 @@ def _coerce(where: str, value: Any, kind) -> Any:
     return value
 
 
-def _build(cls, where: str, data: dict, renames: dict[str, str] | None = None, skip: tuple[str, ...] = ()):
-    """Instantiate the dataclass ``cls`` from a TOML table, naming any bad field."""
+def _table(where: str, data) -> dict:
+    """A copy of the TOML table ``data``, or an error naming ``[where]`` if it is not a table."""
     if not isinstance(data, dict):
         raise ScenarioError(f"[{where}] must be a table, got {data!r}")
+    return dict(data)
+
+
+def _build(cls, where: str, data: dict, renames: dict[str, str] | None = None, skip: tuple[str, ...] = ()):
+    """Instantiate the dataclass ``cls`` from a TOML table, naming any bad field."""
+    data = _table(where, data)
     renames = renames or {}
     hints = typing.get_type_hints(cls)
     fields = {f.name for f in dataclasses.fields(cls) if f.init} - set(skip)
@@ -240,11 +246,11 @@ def from_dict(data: dict) -> Scenario:
     if top["depth"] in ("fixed", "ekf") and top["depth_guess"] is None:
         raise ScenarioError(f"depth = {top['depth']!r} needs depth_guess (the guessed depth of the landmark, metres)")
 
-    robot = dict(data.get("robot", {}))
+    robot = _table("robot", data.get("robot", {}))
     geometry = _build(RobotGeometry, "robot", {k: robot.pop(k) for k in ("Dx", "Cx", "Cy", "camera_height") if k in robot})
     limits = _build(PlatformLimits, "robot", robot)
 
-    cam = dict(data.get("camera", {}))
+    cam = _table("camera", data.get("camera", {}))
     noise = cam.pop("feature_noise_px", 0.0)
     noise = _coerce("camera.feature_noise_px", noise, float)
     if not noise >= 0:
@@ -252,7 +258,7 @@ def from_dict(data: dict) -> Scenario:
     camera = CameraSensor(_build(PinholeCamera, "camera", cam), noise,
                           tuple(_build(ImageFailure, f"failures[{i}]", fl) for i, fl in enumerate(data.get("failures", []))))
 
-    lm = dict(data.get("landmark", {}))
+    lm = _table("landmark", data.get("landmark", {}))
     if "points" in lm:
         pts = lm.pop("points")
         if lm:
@@ -280,13 +286,13 @@ def from_dict(data: dict) -> Scenario:
     circles = tuple(_build(CircularObstacle, f"circles[{i}]", c) for i, c in enumerate(data.get("circles", [])))
     world = World(walls + circles)
 
-    sonar = dict(data.get("sonar", {}))
+    sonar = _table("sonar", data.get("sonar", {}))
     if "beam_half_angle_deg" in sonar:
         sonar["beam_half_angle"] = math.radians(_coerce("sonar.beam_half_angle_deg", sonar.pop("beam_half_angle_deg"), float))
     sonar = _build(SonarRing, "sonar", sonar)
     encoders = _build(EncoderModel, "encoders", data.get("encoders", {}))
 
-    ctl = dict(data.get("control", {}))
+    ctl = _table("control", data.get("control", {}))
     env = {}
     for name, keys in (("collision", ("d_minus", "d0", "d_plus")), ("occlusion", ("D_minus", "D0", "D_plus"))):
         given = [k for k in keys if k in ctl]

@@ -258,19 +258,19 @@ def run_sweep(spec: dict, out: Path, scheduler: str | None = None, workers: int 
         todo = todo[:max_cells]
     _write_manifest(out, spec, cells)
     t0 = time.perf_counter()
-    own_cluster = None
+    own_cluster = own_client = None
     if client is None and todo:
         if scheduler:
-            client = Client(scheduler)
+            client = own_client = Client(scheduler)
         else:
             own_cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                        processes=True, dashboard_address=None)
-            client = Client(own_cluster)
+            client = own_client = Client(own_cluster)
     computed = runs = 0
     try:
         if todo:
             futures = [client.submit(run_cell, c.scenario, c.estimator, c.seeds, c.overrides, c.key, key=f"cell-{c.key}",
-                                     pure=False, retries=3) for c in todo]
+                                     retries=3) for c in todo]
             by_key = {f.key: c for f, c in zip(futures, todo)}
             bar = None
             if progress:
@@ -287,8 +287,9 @@ def run_sweep(spec: dict, out: Path, scheduler: str | None = None, workers: int 
             if bar is not None:
                 bar.close()
     finally:
+        if own_client is not None:  # a client made here, for a LocalCluster or a scheduler's address
+            own_client.close()
         if own_cluster is not None:
-            client.close()
             own_cluster.close()
     stats = SweepStats(len(cells), skipped, computed, runs, time.perf_counter() - t0)
     if all(cell_is_complete(out, c) for c in cells):
@@ -347,7 +348,7 @@ def report(out: Path) -> list[Path]:
     def save(fig, stem):
         paths.extend(save_figure(fig, out, stem))
 
-    axes_x = [("loss_duration_s", "occlusion duration [s]")] + [(p, p) for p in params if p != "loss_duration_s"]
+    axes_x = [("loss_duration_s", "occlusion duration [s]")] + [(p, p) for p in params]  # plan() refuses that name
     for x, label in axes_x:
         fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4))
         for name, sub in df.groupby("estimator"):
