@@ -63,8 +63,7 @@ DEFAULT_PERIOD_JITTER_STD = 0.003
 DEFAULT_FEATURE_NOISE_PX = 1.0
 #: exp-like's encoders report (1 - a) q_k + a q_{k-1}: a fractional delay of a = 0.4 period.
 DEFAULT_DELAY_FRACTION = 0.4
-#: Relative random walk of the depths per period after an update (optional model-error term, module docstring).
-DEFAULT_DEPTH_PROCESS_REL = 0.0
+DEFAULT_DEPTH_PROCESS_REL = 0.0  # relative random walk of the learnt depths per period (optional, off)
 #: Periods over which the delay error's velocity difference is estimated (:meth:`EKFEstimator.delay_variance`).
 DELAY_BASELINE_STEPS = 4
 #: How the filter carries depth internally (module docstring, "Parametrization").
@@ -438,14 +437,10 @@ class FilterMemory:
 def filter_memory(state: EstimatorState) -> FilterMemory:
     """The state's :class:`FilterMemory`; a mapping with its field names (a state made by hand) is read into
     one, and a state made by another estimator has none yet."""
-    memory = state.memory
-    if isinstance(memory, FilterMemory):
-        return memory
-    names = {f.name for f in dataclasses.fields(FilterMemory)}
-    known = {k: v for k, v in dict(memory or {}).items() if k in names}
-    if "qdot_history" in known:
-        known["qdot_history"] = tuple(known["qdot_history"])
-    return FilterMemory(**known)
+    if isinstance(state.memory, FilterMemory):
+        return state.memory
+    known = {f.name: dict(state.memory or {})[f.name] for f in dataclasses.fields(FilterMemory) if f.name in (state.memory or {})}
+    return FilterMemory(**{**known, "qdot_history": tuple(known.get("qdot_history", ()))})
 
 
 def remember(state: EstimatorState, qdot) -> FilterMemory:

@@ -242,8 +242,10 @@ def test_unknown_key_in_a_table(table, where):
 
 
 def test_unknown_key_lists_the_valid_fields():
+    # [robot] fills two dataclasses (geometry and limits): its message lists the fields of both
     assert refused("wheels", **{"robot.wheels": 2}).endswith(
-        "valid fields: a_v, a_varpi, a_w, radius, v_max, varpi_max, w_max")
+        "valid fields: Cx, Cy, Dx, a_v, a_varpi, a_w, camera_height, radius, v_max, varpi_max, w_max")
+    assert refused("lens", **{"camera.lens": 2}).endswith("valid fields: f, feature_noise_px, focal_px, height, width")
     assert refused("wheels", **{"calibration": {"wheels": 2}}).endswith("valid fields: Cx, Cy, Dx, f")
     assert refused("wheels", **{"failures.0.wheels": 2}).endswith("valid fields: length_steps, start_step")
 
@@ -401,13 +403,15 @@ def test_robot_table_splits_into_geometry_and_limits():
 
 
 def test_failures_walls_circles_in_order():
-    sc = build(failures=[{"start_step": 10, "length_steps": 5}, {"start_step": 0, "length_steps": 1}],
+    sc = build(failures=[{"start_step": 10, "length_steps": 5}, {"start_step": 1, "length_steps": 1}],
                circles=[{"center": [3.4, -1.0], "radius": 0.25}, {"center": [1, -3], "radius": 1, "height": 2}])
-    assert sc.camera.failures == (ImageFailure(10, 5), ImageFailure(0, 1))
+    assert sc.camera.failures == (ImageFailure(10, 5), ImageFailure(1, 1))
     assert sc.world.obstacles == (Wall((2.4, -0.3), (2.2, 1.8), 0.25), CircularObstacle((3.4, -1.0), 0.25),
                                   CircularObstacle((1.0, -3.0), 1.0, 2.0))
-    refused(r"^\[failures\[1\]\]: an image failure", failures=[{"start_step": 0, "length_steps": 1},
+    refused(r"^\[failures\[1\]\]: an image failure", failures=[{"start_step": 1, "length_steps": 1},
                                                                {"start_step": -1, "length_steps": 1}])
+    # a failure from step 0 leaves the estimator no image to start from
+    refused(r"^failures\[0\]\.start_step must be >= 1", failures=[{"start_step": 0, "length_steps": 3}])
     refused(r"^circles\[1\]\.radius must be a number", circles=[{"center": [1, -3], "radius": 1},
                                                                {"center": [1, -3], "radius": "big"}])
 
@@ -460,7 +464,8 @@ def test_sample_period_jitter_bound():
 def test_max_steps_at_least_one():
     refused(r"^max_steps must be >= 1, got 0$", max_steps=0)
     refused(r"^max_steps must be >= 1, got -5$", max_steps=-5)
-    assert build(max_steps=1).max_steps == 1
+    with pytest.warns(scenarios.ScenarioWarning, match="never happens"):
+        assert build(max_steps=1).max_steps == 1
 
 
 def test_measurement_and_depth_sources():
@@ -613,7 +618,7 @@ def test_start_against_a_wall():
     refused(r"^start\.pose puts the robot inside an obstacle \(clearance -0\.010 m\)$",
             walls=[{"start": [-1.0, 1.19], "end": [1.0, 1.19]}])
     # the goal is not checked for obstacles, only the start
-    build(circles=[{"center": [4.8, 0.0], "radius": 0.1}])
+    build(circles=[{"center": [4.8, 0.0], "radius": 0.1, "height": 0.1}])  # low: it hides nothing
 
 
 def _points_scenario(points, **changes):
@@ -693,7 +698,8 @@ def test_desired_features_ignore_calibration():
 
 def test_with_fields_changes_and_rechecks():
     sc = build()
-    image = scenarios.with_fields(sc, measurement="image", max_steps=10)
+    with pytest.warns(scenarios.ScenarioWarning, match=r"failures\[0\] starts at step 50"):
+        image = scenarios.with_fields(sc, measurement="image", max_steps=10)
     assert (image.measurement, image.max_steps, image.name) == ("image", 10, "paper-sim")
     assert image.source == {**PAPER, "measurement": "image", "max_steps": 10}
     assert sc.measurement == "geometric" and sc.source == PAPER  # the original is untouched
@@ -729,3 +735,27 @@ def test_from_dict_does_not_modify_its_input():
     before = copy.deepcopy(data)
     scenarios.from_dict(data)
     assert data == before
+
+
+# --------------------------------------------------------------------------------------------
+# semantics checked before running (a start the estimator cannot start from, windows outside the run)
+# --------------------------------------------------------------------------------------------
+
+def test_landmark_grid_needs_a_row_and_a_column():
+    lm = {"center": [6, 0, 0.5], "width": 0.4, "height": 0.2, "rows": 2, "cols": 3, "normal_angle": math.pi}
+    refused(r"^landmark\.rows must be >= 1, got 0$", landmark={**lm, "rows": 0})
+    refused(r"^landmark\.cols must be >= 1, got -2$", landmark={**lm, "cols": -2})
+    assert build(landmark={**lm, "rows": 1, "cols": 1}).landmark.n == 1
+
+
+def test_every_point_seen_at_the_start():
+    # the pan turned 0.6 rad away: the landmark is in front but out of the image at the start
+    refused(r"^landmark point \d is outside the image at start", **{"start.pan": 0.6})
+    # a tall cylinder between the start and the landmark hides some of its points
+    refused(r"^landmark point \d is occluded at the start", circles=[{"center": [3.0, 0.5], "radius": 0.3}])
+
+
+def test_failure_windows_past_the_run_are_said_clipped():
+    with pytest.warns(scenarios.ScenarioWarning, match=r"failures\[0\] \(steps 50 to 249\) runs past max_steps = 100"):
+        build(max_steps=100)
+    refused(r"^failures must be an array of tables", failures={"start_step": 3})

@@ -34,6 +34,7 @@ import dataclasses
 import math
 import tomllib
 import typing
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,7 +46,7 @@ from control.risk import Envelopes
 from robot.camera import PinholeCamera
 from robot.sim.encoders import EncoderModel
 from robot.geometry import RobotGeometry
-from robot.landmark import Landmark, camera_coordinates
+from robot.landmark import Landmark, camera_coordinates, project
 from robot.sim.platform import PlatformLimits
 from robot.sim.sonar import SonarRing
 from robot.sim.vision import CameraSensor, ImageFailure
@@ -58,6 +59,10 @@ DEPTH_SOURCES = ("oracle", "fixed", "ekf")
 
 class ScenarioError(ValueError):
     """A scenario field is missing, unknown, of the wrong type or out of range."""
+
+
+class ScenarioWarning(UserWarning):
+    """A scenario runs, but not quite as written (e.g. a failure window clipped to the run's end)."""
 
 
 @dataclass(frozen=True)
@@ -211,18 +216,20 @@ _TABLES = ("robot", "camera", "landmark", "start", "goal", "sonar", "encoders", 
            "calibration", "hand_occlusion")
 
 
-def from_dict(data: dict) -> Scenario:
-    """Build and check a :class:`Scenario` from a parsed TOML document."""
+_TOP_DEFAULTS = {"seed": 0, "success_threshold_px": 1.0, "depth": "oracle", "measurement": "geometric",
+                 "sample_period_jitter": 0.0, "stop_threshold_px": None, "depth_guess": None}
+
+
+def _top_fields(data: dict) -> dict:
+    """The top-level fields, defaults filled, each checked by name."""
     for key in data:
         if key not in _TOP and key not in _TABLES:
             raise ScenarioError(f"unknown scenario field {key!r}; valid: {', '.join(list(_TOP) + list(_TABLES))}")
     top = {}
-    defaults = {"seed": 0, "success_threshold_px": 1.0, "depth": "oracle", "measurement": "geometric", "sample_period_jitter": 0.0,
-                "stop_threshold_px": None, "depth_guess": None}
     for key, kind in _TOP.items():
         if key not in data:
-            if key in defaults:
-                top[key] = defaults[key]
+            if key in _TOP_DEFAULTS:
+                top[key] = _TOP_DEFAULTS[key]
                 continue
             raise ScenarioError(f"scenario field {key!r} is missing (expected {kind.__name__})")
         top[key] = _coerce(key, data[key], kind)
@@ -245,53 +252,96 @@ def from_dict(data: dict) -> Scenario:
         raise ScenarioError(f"depth_guess must be a depth > 0 metres, got {top['depth_guess']!r}")
     if top["depth"] in ("fixed", "ekf") and top["depth_guess"] is None:
         raise ScenarioError(f"depth = {top['depth']!r} needs depth_guess (the guessed depth of the landmark, metres)")
+    return top
 
+
+def _robot(data: dict) -> tuple[RobotGeometry, PlatformLimits]:
+    """``[robot]``: the geometry of eq. (1) and the platform's limits, in one table."""
     robot = _table("robot", data.get("robot", {}))
-    geometry = _build(RobotGeometry, "robot", {k: robot.pop(k) for k in ("Dx", "Cx", "Cy", "camera_height") if k in robot})
-    limits = _build(PlatformLimits, "robot", robot)
+    geometry_keys = ("Dx", "Cx", "Cy", "camera_height")
+    valid = sorted(set(geometry_keys) | {f.name for f in dataclasses.fields(PlatformLimits) if f.init})
+    for key in robot:
+        if key not in valid:
+            raise ScenarioError(f"[robot] has no field {key!r}; valid fields: {', '.join(valid)}")
+    geometry = _build(RobotGeometry, "robot", {k: robot.pop(k) for k in geometry_keys if k in robot})
+    return geometry, _build(PlatformLimits, "robot", robot)
 
+
+def _camera(data: dict, max_steps: int) -> CameraSensor:
+    """``[camera]`` (with ``feature_noise_px``) and the ``[[failures]]`` windows, which must lie inside the run."""
     cam = _table("camera", data.get("camera", {}))
-    noise = cam.pop("feature_noise_px", 0.0)
-    noise = _coerce("camera.feature_noise_px", noise, float)
+    valid = sorted({f.name for f in dataclasses.fields(PinholeCamera) if f.init} | {"feature_noise_px"})
+    for key in cam:
+        if key not in valid:
+            raise ScenarioError(f"[camera] has no field {key!r}; valid fields: {', '.join(valid)}")
+    noise = _coerce("camera.feature_noise_px", cam.pop("feature_noise_px", 0.0), float)
     if not noise >= 0:
         raise ScenarioError(f"camera.feature_noise_px must be >= 0 pixels, got {noise!r}")
-    camera = CameraSensor(_build(PinholeCamera, "camera", cam), noise,
-                          tuple(_build(ImageFailure, f"failures[{i}]", fl) for i, fl in enumerate(data.get("failures", []))))
+    failures = data.get("failures", [])
+    if not isinstance(failures, list):
+        raise ScenarioError(f"failures must be an array of tables [[failures]], got {failures!r}")
+    windows = tuple(_build(ImageFailure, f"failures[{i}]", fl) for i, fl in enumerate(failures))
+    for i, w in enumerate(windows):
+        if w.start_step == 0:
+            raise ScenarioError(f"failures[{i}].start_step must be >= 1: at step 0 the estimator has no image to start from")
+        if w.start_step >= max_steps:
+            warnings.warn(f"failures[{i}] starts at step {w.start_step}, after the run's last step ({max_steps - 1}): "
+                          "it never happens", ScenarioWarning, stacklevel=4)
+        elif w.start_step + w.length_steps > max_steps:
+            warnings.warn(f"failures[{i}] (steps {w.start_step} to {w.start_step + w.length_steps - 1}) runs past "
+                          f"max_steps = {max_steps}: it is clipped to the run's end", ScenarioWarning, stacklevel=4)
+    return CameraSensor(_build(PinholeCamera, "camera", cam), noise, windows)
 
+
+_GRID = {"center": None, "width": float, "height": float, "rows": int, "cols": int, "normal_angle": float}
+
+
+def _landmark(data: dict) -> Landmark:
+    """``[landmark]``: explicit ``points``, or a ``rows`` x ``cols`` grid (both >= 1)."""
     lm = _table("landmark", data.get("landmark", {}))
     if "points" in lm:
         pts = lm.pop("points")
         if lm:
             raise ScenarioError(f"[landmark] with points takes no other field, got {', '.join(lm)}")
-        landmark = Landmark(np.array([_vector(f"landmark.points[{i}]", p, 3) for i, p in enumerate(pts)]))
-    else:
-        need = {"center": None, "width": float, "height": float, "rows": int, "cols": int, "normal_angle": float}
-        for key in lm:
-            if key not in need:
-                raise ScenarioError(f"[landmark] has no field {key!r}; valid fields: points, {', '.join(need)}")
-        missing = [k for k in need if k not in lm]
-        if missing:
-            raise ScenarioError(f"[landmark] is missing {', '.join(missing)}")
-        landmark = Landmark.grid(_vector("landmark.center", lm["center"], 3),
-                                 *(_coerce(f"landmark.{k}", lm[k], need[k]) for k in ("width", "height", "rows", "cols", "normal_angle")))
+        if not isinstance(pts, list) or not pts:
+            raise ScenarioError(f"landmark.points must be a non-empty list of [x, y, z], got {pts!r}")
+        return Landmark(np.array([_vector(f"landmark.points[{i}]", p, 3) for i, p in enumerate(pts)]))
+    for key in lm:
+        if key not in _GRID:
+            raise ScenarioError(f"[landmark] has no field {key!r}; valid fields: points, {', '.join(_GRID)}")
+    missing = [k for k in _GRID if k not in lm]
+    if missing:
+        raise ScenarioError(f"[landmark] is missing {', '.join(missing)}")
+    values = {k: _coerce(f"landmark.{k}", lm[k], _GRID[k]) for k in ("width", "height", "rows", "cols", "normal_angle")}
+    for key in ("rows", "cols"):
+        if values[key] < 1:
+            raise ScenarioError(f"landmark.{key} must be >= 1, got {values[key]!r}")
+    return Landmark.grid(_vector("landmark.center", lm["center"], 3), *values.values())
 
+
+def _poses(data: dict) -> dict[str, tuple[np.ndarray, float]]:
+    """``[start]`` and ``[goal]``: exactly ``pose = [x, y, heading]`` and ``pan``."""
     poses = {}
     for table in ("start", "goal"):
         t = data.get(table)
         if not isinstance(t, dict) or set(t) != {"pose", "pan"}:
             raise ScenarioError(f"[{table}] must have exactly the fields pose = [x, y, heading] and pan, got {t!r}")
         poses[table] = (_vector(f"{table}.pose", t["pose"], 3), _coerce(f"{table}.pan", t["pan"], float))
+    return poses
 
+
+def _world_and_sensors(data: dict) -> tuple[World, SonarRing, EncoderModel]:
+    """``[[walls]]``, ``[[circles]]``, ``[sonar]`` (``beam_half_angle_deg`` in degrees) and ``[encoders]``."""
     walls = tuple(_build(Wall, f"walls[{i}]", w) for i, w in enumerate(data.get("walls", [])))
     circles = tuple(_build(CircularObstacle, f"circles[{i}]", c) for i, c in enumerate(data.get("circles", [])))
-    world = World(walls + circles)
-
     sonar = _table("sonar", data.get("sonar", {}))
     if "beam_half_angle_deg" in sonar:
         sonar["beam_half_angle"] = math.radians(_coerce("sonar.beam_half_angle_deg", sonar.pop("beam_half_angle_deg"), float))
-    sonar = _build(SonarRing, "sonar", sonar)
-    encoders = _build(EncoderModel, "encoders", data.get("encoders", {}))
+    return World(walls + circles), _build(SonarRing, "sonar", sonar), _build(EncoderModel, "encoders", data.get("encoders", {}))
 
+
+def _control(data: dict) -> ControlParams:
+    """``[control]``: gains and limits, the envelopes ``d-``, ``d0``, ``d+`` and ``D-``, ``D0``, ``D+`` by threes."""
     ctl = _table("control", data.get("control", {}))
     env = {}
     for name, keys in (("collision", ("d_minus", "d0", "d_plus")), ("occlusion", ("D_minus", "D0", "D_plus"))):
@@ -307,19 +357,25 @@ def from_dict(data: dict) -> Scenario:
                 )
             env[name] = Envelopes(*vals, name=keys[0][0])
     control = _build(ControlParams, "control", ctl, skip=("collision", "occlusion"))
-    if env:
-        control = dataclasses.replace(control, **env)
+    return dataclasses.replace(control, **env) if env else control
 
-    calibration = _build(Calibration, "calibration", data.get("calibration", {}))
+
+def from_dict(data: dict) -> Scenario:
+    """Build and check a :class:`Scenario` from a parsed TOML document (one builder per table)."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"a scenario must be a TOML table, got {data!r}")
+    top = _top_fields(data)
+    geometry, limits = _robot(data)
+    poses = _poses(data)
+    world, sonar, encoders = _world_and_sensors(data)
     hand = _build(HandOcclusion, "hand_occlusion", data["hand_occlusion"]) if "hand_occlusion" in data else None
-
     scenario = Scenario(
         name=top["name"], seed=top["seed"], sample_period=top["sample_period"], max_steps=top["max_steps"],
         success_threshold_px=top["success_threshold_px"], depth=top["depth"], geometry=geometry, limits=limits,
-        camera=camera, landmark=landmark, start_pose=poses["start"][0], start_pan=poses["start"][1],
-        goal_pose=poses["goal"][0], goal_pan=poses["goal"][1], world=world, sonar=sonar, encoders=encoders,
-        control=control, sample_period_jitter=top["sample_period_jitter"], stop_threshold_px=top["stop_threshold_px"],
-        calibration=calibration,
+        camera=_camera(data, top["max_steps"]), landmark=_landmark(data), start_pose=poses["start"][0],
+        start_pan=poses["start"][1], goal_pose=poses["goal"][0], goal_pan=poses["goal"][1], world=world, sonar=sonar,
+        encoders=encoders, control=_control(data), sample_period_jitter=top["sample_period_jitter"],
+        stop_threshold_px=top["stop_threshold_px"], calibration=_build(Calibration, "calibration", data.get("calibration", {})),
         hand_occlusion=hand, measurement=top["measurement"], depth_guess=top["depth_guess"], source=data,
     )
     check(scenario)
@@ -341,6 +397,25 @@ def check(scenario: Scenario) -> None:
         raise ScenarioError("robot.Dx (and with calibration.Dx) must be nonzero: J_r is singular (det J_r = Dx)")
     if not f_model > 0:
         raise ScenarioError(f"camera.f + calibration.f must be > 0, got {f_model!r}")
+    _check_views(scenario)
+
+
+def _check_views(scenario: Scenario) -> None:
+    """At the start every point is seen (in the image, not occluded): the paper's first hypothesis, and the
+    estimator's start."""
+    cam = scenario.camera.camera
+    for table, pose, pan in (("start", scenario.start_pose, scenario.start_pan),):
+        px = cam.to_pixels(project(scenario.landmark.points, pose, pan, scenario.geometry, cam.f)[0])
+        outside = ~((px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height))
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            raise ScenarioError(f"landmark point {i} is outside the image at {table} (pixel {px[i, 0]:.1f}, {px[i, 1]:.1f}; "
+                                f"the image is {cam.width} x {cam.height})")
+    obs = scenario.camera.observe(scenario.world, scenario.landmark, scenario.start_pose, scenario.start_pan,
+                                  scenario.geometry, -1, np.random.default_rng(0))  # a throwaway draw: the noise is irrelevant here
+    if not np.all(obs.visible):
+        i = int(np.flatnonzero(~np.asarray(obs.visible))[0])
+        raise ScenarioError(f"landmark point {i} is occluded at the start: every point must be seen when the task starts")
 
 
 def with_fields(scenario: Scenario, **fields) -> Scenario:
