@@ -363,6 +363,8 @@ def fake_rows(cell, **values) -> list[dict]:
 def test_a_cell_file_reads_back_with_its_hash_and_row_count(tmp_path):
     cell = sweep.plan(spec(runs_per_task=3))[0]
     rows = fake_rows(cell, rms_s_error_px=1.5)
+    path = sweep.write_cell(tmp_path / "new" / "sweep", cell, rows)  # the folders are made
+    assert path == tmp_path / "new" / "sweep" / "cells" / f"{cell.key}.parquet"
     path = sweep.write_cell(tmp_path, cell, rows)
     assert path == tmp_path / "cells" / f"{cell.key}.parquet"
     assert sorted(p.name for p in (tmp_path / "cells").iterdir()) == [path.name]  # no temporary file left
@@ -498,7 +500,7 @@ def test_table_skips_what_it_cannot_read(tmp_path):
     assert sweep.table(tmp_path).empty
     c = sweep.plan(spec(seeds=1))[0]
     sweep.write_cell(tmp_path, c, fake_rows(c))
-    (tmp_path / "cells" / "garbage.parquet").write_bytes(b"PAR1 not really")
+    (tmp_path / "cells" / "0-garbage.parquet").write_bytes(b"PAR1 not really")  # first in order: skipped, not the end
     (tmp_path / "cells" / f"{c.key}.tmp-1").write_bytes(b"half")
     df = sweep.table(tmp_path)
     assert df["cell"].tolist() == [c.key] and df["seed"].tolist() == [0]
@@ -519,7 +521,9 @@ def test_resume_skips_finished_cells_and_writes_the_table_when_all_are_done(tmp_
     assert (rest.skipped, rest.computed, rest.runs) == (3, 5, 7)
     assert {p: m for p, m in before.items()} == {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").glob("*.parquet")
                                                  if p.name in before}  # not rewritten
-    assert (tmp_path / "table.csv").is_file()
+    with open(tmp_path / "table.csv") as fh:  # the table of the runs, once every cell is there; no index column
+        header = fh.readline().strip().split(",")
+    assert header == pq.read_schema(next((tmp_path / "cells").glob("*.parquet"))).names
     monkeypatch.setattr(dd, "LocalCluster", NoCluster)
     again = sweep.run_sweep(SPEC, tmp_path, progress=False)  # everything on disk: no cluster is started
     assert (again.skipped, again.computed, again.runs) == (8, 0, 0)

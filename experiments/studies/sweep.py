@@ -316,8 +316,8 @@ def table(out: Path):
             continue
     if not frames:
         return pd.DataFrame()
-    df = pd.concat(frames, ignore_index=True)
-    return df.sort_values(["estimator", "cell", "seed"], kind="stable").reset_index(drop=True)
+    df = pd.concat(frames)  # the index is dropped below; a sort on several columns is always stable
+    return df.sort_values(["estimator", "cell", "seed"]).reset_index(drop=True)
 
 
 def report(out: Path) -> list[Path]:
