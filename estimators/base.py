@@ -16,28 +16,44 @@ To implement a new estimator
 1. Subclass :class:`Estimator` and set the class data: ``name``, ``order``
    (an int, or ``None`` with ``exact = True`` for a closed form),
    ``batched`` (does ``_propagate`` handle a leading batch axis natively),
-   ``differentiable``, ``provides_covariance`` and ``baseline`` (True only for
-   comparison baselines that do not reconstruct the motion).
+   ``differentiable``, ``provides_covariance``, ``learns_depth`` (a filter
+   that estimates the depths itself from the features) and ``baseline``
+   (True only for comparison baselines that do not reconstruct the motion).
+   An option that changes one of them (a solver's method changes its order)
+   sets it on the instance in ``__init__``: ``properties()`` called on an
+   instance reports it.
 2. Implement ``_propagate(psi, qdot, theta, dt)``. It receives validated,
    2-D float arrays: ``psi`` ``(B, 3n)`` with every ``z > 0``, ``qdot``
    ``(B, 3)`` or ``(1, 3)``, ``theta`` and ``dt`` ``(B,)`` or ``(1,)``, all
    finite and ``dt > 0``. It returns ``(B, 3n)``. If ``batched`` is False
-   it is called once per sample with ``B = 1``.
+   it is called once per sample with ``B = 1``. The public ``propagate``
+   checks inputs and results around it; never override ``propagate`` itself
+   (a fast path for one sample is the ``_propagate_one`` hook, with
+   ``single_sample_path = True``).
 3. Optionally accept options as keyword arguments in ``__init__`` (call
    ``super().__init__(geometry=..., f=...)`` first), and validate them with
-   errors that name the option.
+   errors that name the option (``estimators._checks`` has the checks).
 4. Filters override :meth:`Estimator.predict` and :meth:`Estimator.update`
-   to carry ``EstimatorState.cov``; estimators with memory (multi-step
-   methods across periods) use ``EstimatorState.memory``.
-5. Register it: ``estimators.register("my-name", MyEstimator)`` at run time,
-   or in your package's ``pyproject.toml``::
+   to carry ``EstimatorState.cov``; what an estimator carries between calls
+   goes in ``EstimatorState.memory`` as a frozen dataclass of its own (as
+   :class:`estimators.ekf.FilterMemory`).
+5. Register it: ``estimators.register("my-name", MyEstimator)`` at run time
+   (a plain function returning an estimator works too; its properties are
+   read from what it builds, or given as ``properties={...}``), or in your
+   package's ``pyproject.toml``::
 
        [project.entry-points."visloss.estimators"]
        my-name = "my_package.module:MyEstimator"
 
+   ``estimators.spec("my-name")`` then gives its factory and properties to
+   ``visloss run``, ``compare`` and the rest.
 6. Run the shared suite on it: ``tests/test_estimator_contract.py`` is
    parametrized over :func:`estimators.names`, so a registered plugin is
    tested like the built-ins.
+
+The controller (:class:`control.controller.SwitchingController`) owns the
+lifecycle: ``reset`` at the first image, ``update`` while points are seen,
+``predict`` with the encoders' velocities after each period.
 """
 
 from __future__ import annotations
