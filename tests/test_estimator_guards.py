@@ -440,6 +440,10 @@ def test_depth_guess_prior(name, options):
     want[2 * n :, 2 * n :] = est.depth_std**2 * np.eye(n)
     np.testing.assert_array_equal(given.cov, want)
     np.testing.assert_array_equal(given.psi[2 * n :], [1.0, 2.0, 3.0])
+    # depths passed to reset override the measurement's (and the guess)
+    override = est.reset(Measurement(s=s, R=R, z=np.array([1.0, 2.0, 3.0])), z=np.array([4.0, 5.0, 6.0]))
+    np.testing.assert_array_equal(override.psi[2 * n :], [4.0, 5.0, 6.0])
+    np.testing.assert_array_equal(override.cov, want)
 
 
 _REFUSED = [
@@ -673,3 +677,20 @@ def test_ukf_takes_the_geometry_and_its_sigma_point_defaults():
     # the sigma points' mean is the flow to its curvature times the prior (1 px): observed 4e-8;
     # the paper geometry instead of ODD would be off by ~1e-3
     assert rel_err(got.psi, robot.geometric_flow(psi, qdot, 0.2, 0.1, ODD, ODD_F)) <= 1e-6
+
+
+def test_ekf_predicts_a_state_the_exact_flow_accepts_next_to_the_bound():
+    """A state just inside the dense check's bound (it ends within L h / 2 of the camera plane):
+    the exact flow accepts it, so the EKF predicts it too; its Jacobians, taken at velocities and
+    periods a step away (where the same state is no longer cleared), check no depth. (The UKF
+    sends its sigma points through the checked flow: it may report such a state.)"""
+    case = DENSE_CASES["approaching"]
+    qdot, theta, dt = np.array(case["qdot"]), case["theta"], case["dt"]
+    above, _ = _tuned(1, case)
+    est = estimators.create("ekf", Dx=ODD.Dx, Cx=ODD.Cx, Cy=ODD.Cy, f=ODD_F, parametrization="depth")
+    with pytest.raises(DepthCrossingError):  # a step of the period away, the screen would report it
+        est.propagate(above, qdot, theta, dt + 1e-7)
+    out = est.predict(EstimatorState(psi=above, cov=np.eye(3) * 1e-12), qdot, theta, dt)
+    assert rel_err(out.psi, robot.geometric_flow(above, qdot, theta, dt, ODD, ODD_F)) <= 1e-9
+    G, gT = est.input_jacobians(above, qdot, theta, dt)
+    assert np.isfinite(G).all() and np.isfinite(gT).all()

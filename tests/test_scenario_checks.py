@@ -759,3 +759,56 @@ def test_failure_windows_past_the_run_are_said_clipped():
     with pytest.warns(scenarios.ScenarioWarning, match=r"failures\[0\] \(steps 50 to 249\) runs past max_steps = 100"):
         build(max_steps=100)
     refused(r"^failures must be an array of tables", failures={"start_step": 3})
+
+
+# --------------------------------------------------------------------------------------------
+# boundaries left open by mutation testing (tests/mutation.py scenario)
+# --------------------------------------------------------------------------------------------
+
+def test_failure_window_at_and_around_the_runs_end():
+    # paper-sim's window: start_step 50, length_steps 200, i.e. steps 50 to 249
+    with pytest.warns(scenarios.ScenarioWarning) as record:
+        build(max_steps=50)  # starts exactly at max_steps: never happens (not "clipped")
+    assert [str(w.message) for w in record] == [
+        "failures[0] starts at step 50, after the run's last step (49): it never happens"]
+    with pytest.warns(scenarios.ScenarioWarning) as record:
+        build(max_steps=249)
+    assert [str(w.message) for w in record] == [
+        "failures[0] (steps 50 to 249) runs past max_steps = 249: it is clipped to the run's end"]
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert build(max_steps=250).max_steps == 250  # ends on the last step: no warning
+
+
+def test_landmark_points_empty_list():
+    refused(r"^landmark\.points must be a non-empty list of \[x, y, z\], got \[\]$", landmark={"points": []})
+
+
+# start (0, 1, 0), pan 0, Dx = Cx = 0.125, Cy = 0: camera centre (0.25, 1, 0.5); with focal_px = 320 a point
+# (6.25, y, h) (depth 6) is at pixel col = 320 - 320 (y - 1) / 6, row = 240 - 320 (h - 0.5) / 6 (binary-exact)
+EDGE = {**EXACT, "robot.Cy": 0.0, "start.pan": 0.0, "camera.focal_px": 320.0, "walls": [], "circles": []}
+CENTRE = [6.25, 1.0, 0.5]
+
+
+def test_points_exactly_on_the_image_border_are_seen():
+    border = [[6.25, 7.0, 0.5], [6.25, -5.0, 0.5], [6.25, 1.0, 5.0], [6.25, 1.0, -4.0]]  # col 0, 640; row 0, 480
+    for point in border:
+        assert scenarios.from_dict(_points_scenario([CENTRE, point], **EDGE)).landmark.n == 2
+
+
+@pytest.mark.parametrize("f", [1.0, 2.0])
+def test_point_left_of_the_image_is_named(f):
+    # y = 8.5: col = 320 - 320 * 7.5 / 6 = -80, row 240, whatever f (the pixel does not depend on it)
+    data = _points_scenario([CENTRE, [6.25, 2.5, 0.5], [6.25, 8.5, 0.5]], **EDGE, **{"camera.f": f})
+    with pytest.raises(ScenarioError, match=r"^landmark point 2 is outside the image at start \(pixel -80\.0, 240\.0; "
+                                            r"the image is 640 x 480\)$"):
+        scenarios.from_dict(data)
+
+
+def test_one_occluded_point_is_named():
+    # a circle on the line from the camera (0.25, 1) to point 1 (6.25, 4), clear of the lines to points 0 and 2
+    data = _points_scenario([CENTRE, [6.25, 4.0, 0.5], [6.25, -2.0, 0.5]], **EDGE)
+    data["circles"] = [{"center": [3.25, 2.5], "radius": 0.2}]
+    with pytest.raises(ScenarioError, match=r"^landmark point 1 is occluded at the start: every point must be seen"):
+        scenarios.from_dict(data)
