@@ -694,3 +694,15 @@ def test_ekf_predicts_a_state_the_exact_flow_accepts_next_to_the_bound():
     assert rel_err(out.psi, robot.geometric_flow(above, qdot, theta, dt, ODD, ODD_F)) <= 1e-9
     G, gT = est.input_jacobians(above, qdot, theta, dt)
     assert np.isfinite(G).all() and np.isfinite(gT).all()
+
+
+def test_sinc_array_any_shape_without_warnings():
+    """sinc_array(u) = sin(u) / u with its limit 1 at u = 0, for any shape, and no 0/0 warning."""
+    u = np.array([[0.0, 1e-300, -0.5], [2.0, 0.0, -1e-8]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = exact_mod.sinc_array(u)
+    assert got.shape == u.shape
+    want = np.array([[1.0 if x == 0.0 else math.sin(x) / x for x in row] for row in u])
+    np.testing.assert_allclose(got, want, rtol=1e-15, atol=0)
+    assert exact_mod.sinc_scalar(0.0) == 1.0 and exact_mod.sinc_scalar(-0.5) == math.sin(-0.5) / -0.5
