@@ -448,6 +448,7 @@ def test_depth_guess_prior(name, options):
 
 _REFUSED = [
     ("min_depth", dict(min_depth=0.0)), ("max_depth", dict(min_depth=0.5, max_depth=0.5)),
+    ("max_depth", dict(max_depth=0.0)), ("depth_guess_correlation", dict(depth_guess_correlation=np.nan)),
     ("depth_std", dict(depth_std=0.0)), ("depth_guess", dict(depth_guess=0.0)),
     ("depth_guess_std", dict(depth_guess=2.0, depth_guess_std=0.0)),
     ("depth_guess_correlation", dict(depth_guess_correlation=1.0)),
@@ -481,6 +482,9 @@ def test_option_bounds_accepted():
     near = estimators.create("ekf", delay_fraction=1 - 1e-12, depth_guess_correlation=1 - 1e-12)
     assert near.delay_fraction == 1 - 1e-12 and near.depth_guess_correlation == 1 - 1e-12
     assert estimators.create("ekf", min_depth=1e-300, depth_std=1e-300).min_depth == 1e-300
+    # the default bounds on a depth after an update: 1 cm and 1 km
+    default = estimators.create("ekf")
+    assert (default.min_depth, default.max_depth) == (1e-2, 1e3)
 
 
 @pytest.mark.parametrize("f", [1.0, 1.5])
