@@ -95,6 +95,8 @@ def _sweep(sub) -> None:
     p.add_argument("--out", default=None, help="sweep folder (default results/sweep-<name>)")
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster)")
     p.add_argument("--workers", type=positive, default=None, help="LocalCluster workers (default: one per core)")
+    p.add_argument("--allow-partial", action="store_true",
+                   help="report: aggregate the cells that verify into DIR/partial/ even if some are missing or fail")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

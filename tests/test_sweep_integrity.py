@@ -28,7 +28,7 @@ import dask.distributed as dd  # noqa: E402
 import pyarrow as pa  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 
-from experiments.studies import sweep
+from experiments.studies import sweep, sweep_cells
 def _fresh_offload_executor() -> None:
     """distributed's module-level offload executor, with a thread again, in a forked child.
 
@@ -271,7 +271,16 @@ def test_load_spec(tmp_path):
     assert shipped["grid"] == {"camera.feature_noise_px": [0.0, 1.0], "failures.0.length_steps": [50, 100, 200]}
     cells = sweep.plan(shipped)  # 6 parameter sets x 3 estimators x 2 batches of 4 seeds
     assert len(cells) == 36 and {c.seeds for c in cells} == {(0, 1, 2, 3), (4, 5, 6, 7)}
-    assert {c.scenario["max_steps"] for c in cells} == {500}
+    assert {c.scenario["max_steps"] for c in cells} == {sweep.scenarios.load("paper-sim").max_steps}  # the scenario's
+
+
+def test_the_shipped_spec_runs_reach_their_goal():
+    """The shipped campaign's runs are not cut short (a ``max_steps`` of 500 once made every run a failure)."""
+    shipped = sweep.load_spec(Path(__file__).resolve().parent.parent / "experiments" / "sweeps" / "paper-sim-noise.toml")
+    cell = next(c for c in sweep.plan(shipped) if c.estimator == "exact" and dict(c.overrides) ==
+                {"camera.feature_noise_px": 1.0, "failures.0.length_steps": 200})
+    (r,) = sweep.run_cell(cell.scenario, cell.estimator, cell.seeds[:1], cell.overrides, cell.key)
+    assert r["success"] and r["max_steps"] == cell.scenario["max_steps"] and sweep.cut_short(__import__("pandas").DataFrame([r])) == 0
 
 
 # --- the plan: seeds, batches, the grid and the cell hash --------------------------------------------
@@ -335,8 +344,9 @@ def test_run_cell_rows():
     assert [r["seed"] for r in rows] == [0, 1]
     for r in rows:
         assert list(r) == ["cell", "scenario", "estimator", "seed", *[k for k, _ in cell.overrides], *sweep.METRICS,
-                           "loss_duration_s"]
+                           "loss_duration_s", "max_steps"]
         assert (r["cell"], r["scenario"], r["estimator"]) == (cell.key, "paper-sim", "euler")
+        assert r["max_steps"] == 20 and isinstance(r["max_steps"], int)
         assert r["camera.feature_noise_px"] == 1.0 and r["failures.0.length_steps"] == 10.0 and r["start.pose"] == 1.0
         assert r["steps"] == 20 and r["loss_steps"] == 10 and r["loss_duration_s"] == 0.5  # 10 steps x 50 ms
         assert r["max_s_error_px"] > 1e-3  # euler drifts over 10 steps ...
@@ -405,8 +415,16 @@ def test_which_cell_files_count_as_complete(tmp_path):
     assert not sweep.cell_is_complete(tmp_path, c2)
     write_raw(path, rows, None)  # no metadata at all
     assert not sweep.cell_is_complete(tmp_path, c2)
-    write_raw(path, rows, {b"visloss_cell": c2.key.encode(), b"visloss_rows": b"2"})  # written by another tool
-    assert sweep.cell_is_complete(tmp_path, c2)
+    write_raw(path, rows, {b"visloss_cell": c2.key.encode(), b"visloss_rows": b"2"})  # no checksum
+    assert sweep.cell_status(tmp_path, c2) == "checksum"
+    sha = sweep.data_sha256(pa.Table.from_pylist(rows)).encode()
+    write_raw(path, rows, {b"visloss_cell": c2.key.encode(), b"visloss_rows": b"2", b"visloss_sha256": sha})
+    assert sweep.cell_is_complete(tmp_path, c2)  # written by another tool, with the checksum
+    altered = [dict(r) for r in rows]
+    altered[1]["rms_s_error_px"] = 0.0 + 1e-300  # one float changed, the file still reads back
+    write_raw(path, altered, {b"visloss_cell": c2.key.encode(), b"visloss_rows": b"2", b"visloss_sha256": sha})
+    assert sweep.cell_status(tmp_path, c2) == "checksum" and sweep.table(tmp_path).empty
+    write_raw(path, rows, {b"visloss_cell": c2.key.encode(), b"visloss_rows": b"2", b"visloss_sha256": sha})
     shutil.copy(path, tmp_path / "cells" / f"{c1.key}.parquet")  # a 2-row file under a 1-seed cell's name
     assert not sweep.cell_is_complete(tmp_path, c1)
 
@@ -430,7 +448,7 @@ class CrashingOs:
 
 def test_a_crash_between_write_and_rename_leaves_no_readable_cell(tmp_path, client, monkeypatch):
     crashing = CrashingOs()
-    monkeypatch.setattr(sweep, "os", crashing)
+    monkeypatch.setattr(sweep_cells, "os", crashing)
     with pytest.raises(OSError, match="power cut"):
         sweep.run_sweep(ONE, tmp_path, client=client, progress=False)
     monkeypatch.undo()
@@ -770,6 +788,7 @@ class Figures:
             "yscale": (ax.get_yscale(), ax2.get_yscale()),
             "labels": (ax.get_xlabel(), ax.get_ylabel(), ax2.get_xlabel(), ax2.get_ylabel()),
             "ylim2": ax2.get_ylim(),
+            "texts": [t.get_text() for t in ax2.texts],
             "legend": ([t.get_text() for t in ax.get_legend().get_texts()], ax.get_legend().get_texts()[0].get_fontsize()),
             "grid": [(a.xaxis.get_gridlines()[0].get_visible(), a.yaxis.get_gridlines()[0].get_visible(),
                       a.xaxis.get_gridlines()[0].get_alpha()) for a in (ax, ax2)],
@@ -905,6 +924,81 @@ def test_the_report_of_a_sweep_without_parameters(tmp_path, figures):
     assert list(figures.figs) == ["sweep_loss_duration_s"]
 
 
+def alter_one_float(path: Path) -> None:
+    """Rewrite a cell file with one number changed and its metadata (key, row count, checksum) kept."""
+    t = pq.read_table(path)
+    rows = t.to_pylist()
+    rows[0]["rms_s_error_px"] = rows[0]["rms_s_error_px"] * (1 + 1e-9) + 1e-12
+    pq.write_table(pa.Table.from_pylist(rows).replace_schema_metadata(t.schema.metadata), path)
+
+
+def test_an_altered_but_readable_cell_is_found_and_recomputed(done, tmp_path, client, capsys):
+    out = copy_of(done, tmp_path)
+    victim = sweep.plan(SPEC)[2]
+    original = read_cells(done[0])
+    alter_one_float(out / "cells" / f"{victim.key}.parquet")
+    assert pq.read_table(out / "cells" / f"{victim.key}.parquet").num_rows == len(victim.seeds)  # still reads back
+    assert sweep.cell_status(out, victim) == "checksum"
+    with pytest.raises(sweep.SweepError, match=rf"^1 of 8 cells in .* fail their check: {victim.key} \(its data do "
+                                               r"not match its checksum\); rerun the sweep .* --allow-partial"):
+        sweep.report(out)
+    stats = sweep.run_sweep(SPEC, out, client=client, progress=False)
+    assert (stats.skipped, stats.computed) == (7, 1) and stats.repaired == ((victim.key, "checksum"),)
+    assert sweep.cell_is_complete(out, victim)
+    assert [numbers(r) for r in read_cells(out)] == [numbers(r) for r in original]  # recomputed: the same numbers
+
+
+def test_a_partial_report_never_replaces_the_complete_one(done, tmp_path, figures):
+    out = copy_of(done, tmp_path)
+    sweep.report(out)
+    complete = {name: (out / name).read_bytes() for name in ("table.csv", "aggregate.csv")}
+    cells = sweep.plan(SPEC)
+    (out / "cells" / f"{cells[0].key}.parquet").unlink()
+    alter_one_float(out / "cells" / f"{cells[3].key}.parquet")
+    with pytest.raises(sweep.SweepError, match=rf"^2 of 8 cells .*: {cells[0].key} \(no file\); {cells[3].key} "):
+        sweep.report(out)
+    paths = sweep.report(out, allow_partial=True)
+    assert paths[:2] == [out / "partial" / "aggregate.csv", out / "partial" / "table.csv"]
+    assert all(p.parent == out / "partial" for p in paths)
+    assert {name: (out / name).read_bytes() for name in complete} == complete  # untouched
+    import pandas as pd
+
+    partial = pd.read_csv(out / "partial" / "table.csv")
+    assert set(partial["cell"]) == {c.key for c in cells[1:] if c is not cells[3]}
+    assert len(partial) == sum(len(c.seeds) for c in cells) - len(cells[0].seeds) - len(cells[3].seeds)
+
+
+def test_the_command_line_report_refuses_a_partial_sweep(done, tmp_path, capsys):
+    from experiments import cli as visloss_cli
+
+    out = copy_of(done, tmp_path)
+    victim = sweep.plan(SPEC)[1]
+    (out / "cells" / f"{victim.key}.parquet").unlink()
+    assert visloss_cli.main(["sweep", "report", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("visloss: error: 1 of 8 cells") and victim.key in err and len(err.splitlines()) == 1
+    assert visloss_cli.main(["sweep", "report", str(out), "--allow-partial"]) == 0
+    printed = capsys.readouterr().out
+    assert f"a partial report (some cells missing or failing their check): written to {out}/partial/" in printed
+    assert (out / "partial" / "table.csv").is_file()
+
+
+def test_runs_cut_short_are_counted_and_said():
+    import pandas as pd
+
+    df = pd.DataFrame({"success": [True, False, False, False], "steps": [90, 100, 99, 100], "max_steps": [100] * 4})
+    assert sweep.cut_short(df) == 2  # a failure before max_steps is the run's own
+    assert sweep.cut_short(df.drop(columns="max_steps")) == 0
+
+
+def test_the_report_says_when_runs_were_cut_short(tmp_path, figures, capsys):
+    the_spec = {"name": "short", "scenario": "paper-sim", "estimators": ["exact"], "seeds": 2, "max_steps": 30}
+    write_fake_sweep(tmp_path, the_spec, lambda c, s: {"steps": 30, "max_steps": 30, "success": False})
+    assert sweep.main(cli("report", str(tmp_path))) == 0
+    assert "note: 2 runs stopped at max_steps before reaching the goal (success = False)" in capsys.readouterr().out
+    assert figures.figs["sweep_loss_duration_s"]["texts"] == ["2 of 2 runs stopped at max_steps\nbefore reaching the goal"]
+
+
 def test_a_report_needs_cells(tmp_path):
     (tmp_path / "spec.json").write_text(json.dumps(SPEC))
     with pytest.raises(sweep.SweepError, match="no finished cells"):
@@ -933,7 +1027,8 @@ def test_the_command_line(tmp_path, client, capsys, monkeypatch, figures):
     assert len(list(Path("elsewhere/cells").glob("*.parquet"))) == 1
     assert sweep.main(cli("report", "elsewhere")) == 0
     printed = capsys.readouterr().out.splitlines()
-    assert printed[:2] == ["elsewhere/aggregate.csv", "elsewhere/table.csv"] and len(printed) == 6
+    assert printed[:2] == ["elsewhere/aggregate.csv", "elsewhere/table.csv"] and len(printed) == 7
+    assert printed[-1] == "note: 1 runs stopped at max_steps before reaching the goal (success = False)"  # 20 steps
     for words in (("report",), ("report", "a", "b"), ("a.toml", "b.toml")):
         with pytest.raises(sweep.SweepError, match="usage"):
             sweep.main(cli(*words))

@@ -20,34 +20,40 @@ Override keys are dotted paths into the scenario file (``"encoders.drift"``,
 ``"sample_period_jitter"``, ``"failures.0.length_steps"``). Every cell is
 built and checked (:func:`experiments.sim.scenario.from_dict`) before anything runs.
 
-A *cell* is one parameter set x one estimator x one batch of seeds. Each
-finished cell is written by the client, atomically (temporary file, then
-rename), as ``cells/<hash>.parquet``, the hash being a stable digest of the
-cell's full specification (the scenario as run, the estimator, the seeds).
-Rerunning the same command resumes: cells on disk are verified (readable,
-the right hash and row count) and skipped; a partial or corrupt file is
-recomputed. Dask retries the tasks of a worker that dies; a killed client
-loses only the cells in flight.
+A *cell* is one parameter set x one estimator x one batch of seeds
+(:mod:`experiments.studies.sweep_cells`). Each finished cell is written by the
+client, atomically, as ``cells/<key>.parquet`` with its key, row count and a
+SHA-256 of its data. Rerunning the same command resumes: cells on disk are
+verified (readable, the right key and row count, the checksum) and skipped; a
+missing, partial, altered or corrupt file is recomputed, and the command says
+which. Dask retries the tasks of a worker that dies; a killed client loses
+only the cells in flight.
+
+``sweep report`` verifies every cell of the specification the same way and
+refuses to aggregate when one is missing or fails (naming them); with
+``allow_partial`` it aggregates the cells that verify into ``partial/``, so a
+complete ``table.csv`` is never replaced by a partial one.
 """
 
 from __future__ import annotations
 
 import copy
-import hashlib
 import itertools
 import json
 import math
 import os
 import time
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
 import numpy as np
 
 from experiments import provenance
 from experiments.sim import scenario as scenarios
+from experiments.studies.sweep_cells import PROBLEMS, Cell, cell_is_complete, cell_status, data_sha256, table, write_cell
+
+__all__ = ["Cell", "PROBLEMS", "SweepError", "SweepStats", "cell_is_complete", "cell_status", "data_sha256", "load_spec",
+           "main", "plan", "report", "run_cell", "run_sweep", "set_path", "table", "write_cell"]
 SPEC_FIELDS = {"name": str, "scenario": str, "estimators": list, "seeds": int, "seed_base": int,
                "runs_per_task": int, "max_steps": int, "grid": dict, "cells": list}
 METRICS = ("max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m", "rms_z_error_m", "drift_px_per_s",
@@ -58,22 +64,6 @@ TIMING_COLUMNS = ("us_per_step",)  # the only columns that differ between reruns
 
 class SweepError(ValueError):
     """A sweep specification field is missing, unknown or wrong."""
-
-
-@dataclass(frozen=True)
-class Cell:
-    """One parameter set x one estimator x one batch of seeds."""
-
-    overrides: tuple[tuple[str, Any], ...]
-    estimator: str
-    seeds: tuple[int, ...]
-    scenario: dict  # the scenario as run (overrides applied)
-
-    @property
-    def key(self) -> str:
-        blob = json.dumps({"scenario": self.scenario, "estimator": self.estimator, "seeds": list(self.seeds)},
-                          sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
 def set_path(doc: dict, path: str, value) -> None:
@@ -181,6 +171,7 @@ def run_cell(scenario_doc: dict, estimator: str, seeds: tuple[int, ...], overrid
             out[path] = _scalar(value)
         out.update({k: r[k] for k in METRICS})
         out["loss_duration_s"] = float(r["loss_steps"] * sc.sample_period)
+        out["max_steps"] = int(sc.max_steps)  # a run that is not a success may just have been cut short
         rows.append(out)
     return rows
 
@@ -194,42 +185,6 @@ def _scalar(value) -> float | str:
     return json.dumps(value)
 
 
-def _cell_path(out: Path, cell: Cell) -> Path:
-    return out / "cells" / f"{cell.key}.parquet"
-
-
-def write_cell(out: Path, cell: Cell, rows: list[dict]) -> Path:
-    """Atomically write one cell: a temporary file in the same folder, then ``os.replace``."""
-    import pandas as pd
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    path = _cell_path(out, cell)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    table = pa.Table.from_pandas(pd.DataFrame(rows), preserve_index=False)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"visloss_cell": cell.key.encode(),
-                                           b"visloss_rows": str(len(rows)).encode()})
-    tmp = path.with_suffix(f".tmp-{os.getpid()}")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
-    return path
-
-
-def cell_is_complete(out: Path, cell: Cell) -> bool:
-    """True if the cell's file exists, reads back whole, and carries its hash and row count."""
-    import pyarrow.parquet as pq
-
-    path = _cell_path(out, cell)
-    if not path.exists():
-        return False
-    try:
-        table = pq.read_table(path)
-    except Exception:
-        return False
-    meta = table.schema.metadata or {}
-    return meta.get(b"visloss_cell") == cell.key.encode() and table.num_rows == len(cell.seeds) == int(meta.get(b"visloss_rows", b"-1"))
-
-
 @dataclass
 class SweepStats:
     cells: int
@@ -237,6 +192,7 @@ class SweepStats:
     computed: int
     runs: int
     seconds: float
+    repaired: tuple[tuple[str, str], ...] = field(default=())  # (cell key, status) of files found bad and recomputed
 
     @property
     def runs_per_second(self) -> float:
@@ -252,7 +208,9 @@ def run_sweep(spec: dict, out: Path, scheduler: str | None = None, workers: int 
     cells = plan(spec)  # everything is checked before anything runs
     out.mkdir(parents=True, exist_ok=True)
     provenance.write_json(out / "spec.json", spec, sort_keys=True)
-    todo = [c for c in cells if not cell_is_complete(out, c)]
+    status = {c.key: cell_status(out, c) for c in cells}
+    todo = [c for c in cells if status[c.key] != "ok"]
+    repaired = tuple((c.key, status[c.key]) for c in todo if status[c.key] != "missing")
     skipped = len(cells) - len(todo)
     if max_cells is not None:
         todo = todo[:max_cells]
@@ -291,9 +249,9 @@ def run_sweep(spec: dict, out: Path, scheduler: str | None = None, workers: int 
             own_client.close()
         if own_cluster is not None:
             own_cluster.close()
-    stats = SweepStats(len(cells), skipped, computed, runs, time.perf_counter() - t0)
+    stats = SweepStats(len(cells), skipped, computed, runs, time.perf_counter() - t0, repaired)
     if all(cell_is_complete(out, c) for c in cells):
-        table(out).to_csv(out / "table.csv", index=False)
+        table(out, cells).to_csv(out / "table.csv", index=False)
     return stats
 
 
@@ -303,36 +261,36 @@ def _write_manifest(out: Path, spec: dict, cells: list[Cell]) -> None:
     provenance.write_json(out / "manifest.json", provenance.manifest(spec=spec, cells=cells))
 
 
-def table(out: Path):
-    """The tidy table of every complete cell on disk (one row per run), in a stable order."""
-    import pandas as pd
-    import pyarrow.parquet as pq
-
-    frames = []
-    for path in sorted((Path(out) / "cells").glob("*.parquet")):
-        try:
-            frames.append(pq.read_table(path).to_pandas())
-        except Exception:
-            continue
-    if not frames:
-        return pd.DataFrame()
-    df = pd.concat(frames)  # the index is dropped below; a sort on several columns is always stable
-    return df.sort_values(["estimator", "cell", "seed"]).reset_index(drop=True)
+def _verified_cells(out: Path, spec: dict, allow_partial: bool) -> tuple[list[Cell], list[tuple[str, str]]]:
+    """The cells of ``spec`` whose files verify, and ``(key, status)`` of the others; refuses a partial
+    sweep unless ``allow_partial``."""
+    cells = plan(spec)
+    status = {c.key: cell_status(out, c) for c in cells}
+    bad = [(k, s) for k, s in status.items() if s != "ok"]
+    if len(bad) == len(cells):
+        raise SweepError(f"no finished cells in {out}/cells")
+    if bad and not allow_partial:
+        named = "; ".join(f"{k} ({PROBLEMS[s]})" for k, s in bad[:4]) + ("; ..." if len(bad) > 4 else "")
+        raise SweepError(f"{len(bad)} of {len(cells)} cells in {out}/cells are missing or fail their check: {named}; "
+                         f"rerun the sweep to recompute them, or give --allow-partial to report the others")
+    return [c for c in cells if status[c.key] == "ok"], bad
 
 
-def report(out: Path) -> list[Path]:
-    """Aggregated table (CSV) and figures: per estimator, error vs occlusion duration and vs each parameter."""
-    from experiments.plots.style import pyplot, save_figure
+def report(out: Path, allow_partial: bool = False) -> list[Path]:
+    """Aggregated table (CSV) and figures: per estimator, error vs occlusion duration and vs each parameter.
 
-    plt = pyplot()
+    Every cell of the sweep's specification is verified first (:func:`_verified_cells`). A partial report
+    (``allow_partial``, some cells missing or failing) is written to ``out/partial/``, never over ``out``'s
+    tables.
+    """
     out = Path(out)
     spec = json.loads((out / "spec.json").read_text())
-    df = table(out)
-    if df.empty:
-        raise SweepError(f"no finished cells in {out}/cells")
+    cells, bad = _verified_cells(out, spec, allow_partial)
+    df = table(out, cells)
+    dest = out / "partial" if bad else out
+    dest.mkdir(exist_ok=True)
     params = [p for p in (list(spec.get("grid", {})) or sorted({k for c in spec.get("cells", []) for k in c})) if p in df]
-    group = ["estimator", *params]
-    agg = df.groupby(group, dropna=False).agg(
+    agg = df.groupby(["estimator", *params], dropna=False).agg(
         runs=("seed", "size"),
         success_rate=("success", "mean"),
         median_rms_s_error_px=("rms_s_error_px", "median"),
@@ -341,44 +299,57 @@ def report(out: Path) -> list[Path]:
         median_max_s_error_px=("max_s_error_px", "median"),
         median_loss_duration_s=("loss_duration_s", "median"),
     ).reset_index()
-    paths = [out / "aggregate.csv", out / "table.csv"]
+    paths = [dest / "aggregate.csv", dest / "table.csv"]
     agg.to_csv(paths[0], index=False)
     df.to_csv(paths[1], index=False)
+    return paths + _figures(df, params, dest)
 
-    def save(fig, stem):
-        paths.extend(save_figure(fig, out, stem))
 
+def cut_short(df) -> int:
+    """How many runs of the table stopped at their ``max_steps`` without reaching the goal."""
+    if "max_steps" not in df:
+        return 0
+    return int(((~df["success"].astype(bool)) & (df["steps"] >= df["max_steps"])).sum())
+
+
+def _figures(df, params: list[str], dest: Path) -> list[Path]:
+    from experiments.plots.style import pyplot, save_figure
+
+    plt = pyplot()
+    paths = []
+    short = cut_short(df)
     axes_x = [("loss_duration_s", "occlusion duration [s]")] + [(p, p) for p in params]  # plan() refuses that name
     for x, label in axes_x:
         fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4))
         for name, sub in df.groupby("estimator"):
             if x == "loss_duration_s":
                 # occlusion duration is measured per run: bin it
-                edges = np.unique(np.round(sub[x].to_numpy(), 6))
-                keys = edges
-                stats = [sub[np.isclose(sub[x], e)]["rms_s_error_px"] for e in keys]
-                succ = [sub[np.isclose(sub[x], e)]["success"].mean() for e in keys]
+                keys = np.unique(np.round(sub[x].to_numpy(), 6))
+                groups = [sub[np.isclose(sub[x], e)] for e in keys]
             else:
                 g = sub.groupby(x)
                 keys = np.array(list(g.groups))
-                stats = [g.get_group(k)["rms_s_error_px"] for k in keys]
-                succ = [g.get_group(k)["success"].mean() for k in keys]
+                groups = [g.get_group(k) for k in keys]
+            stats = [grp["rms_s_error_px"] for grp in groups]
             med = [np.nanmedian(s) for s in stats]
             lo = [np.nanpercentile(s, 5) for s in stats]
             hi = [np.nanpercentile(s, 95) for s in stats]
             (line,) = ax.plot(keys, np.maximum(med, 1e-16), "o-", label=name)
             ax.fill_between(keys, np.maximum(lo, 1e-16), np.maximum(hi, 1e-16), color=line.get_color(), alpha=0.15)
-            ax2.plot(keys, succ, "o-", label=name)
+            ax2.plot(keys, [grp["success"].mean() for grp in groups], "o-", label=name)
         ax.set_yscale("log")
         ax.set_xlabel(label)
         ax.set_ylabel("RMS ||s - s~|| in the loss [px] (median, 5-95 %)")
         ax2.set_xlabel(label)
         ax2.set_ylabel("success rate")
         ax2.set_ylim(-0.05, 1.05)
+        if short:  # success 0 because the runs were cut short is not the estimator's failure
+            ax2.text(0.02, 0.5, f"{short} of {len(df)} runs stopped at max_steps\nbefore reaching the goal",
+                     transform=ax2.transAxes, fontsize=8, va="center")
         for a in (ax, ax2):
             a.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-        save(fig, "sweep_" + x.replace(".", "_"))
+        paths.extend(save_figure(fig, dest, "sweep_" + x.replace(".", "_")))
     return paths
 
 
@@ -386,15 +357,24 @@ def main(args) -> int:
     words = args.args
     if words[0] == "report":
         if len(words) != 2:
-            raise SweepError("usage: visloss sweep report DIR")
-        paths = report(Path(words[1]))
+            raise SweepError("usage: visloss sweep report DIR [--allow-partial]")
+        paths = report(Path(words[1]), allow_partial=getattr(args, "allow_partial", False))
         print("\n".join(str(p) for p in paths))
+        if paths[0].parent.name == "partial":
+            print(f"a partial report (some cells missing or failing their check): written to {paths[0].parent}/")
+        import pandas as pd
+
+        short = cut_short(pd.read_csv(paths[1]))
+        if short:
+            print(f"note: {short} runs stopped at max_steps before reaching the goal (success = False)")
         return 0
     if len(words) != 1:
         raise SweepError("usage: visloss sweep SPEC.toml [--out DIR] [--scheduler ADDRESS] [--workers N]")
     spec = load_spec(Path(words[0]))
     out = Path(args.out or f"results/sweep-{spec.get('name', 'sweep')}")
     stats = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress)
+    for key, status in stats.repaired:
+        print(f"recomputed cell {key}: {PROBLEMS[status]}")
     print(f"{stats.cells} cells: {stats.skipped} already on disk, {stats.computed} computed ({stats.runs} runs) in "
           f"{stats.seconds:.1f} s = {stats.runs_per_second:.2f} runs/s")
     print(f"wrote {out}/ (cells/, table.csv, spec.json, manifest.json); `visloss sweep report {out}` draws it")
