@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from robot._checks import reject_boolean
 from robot.geometry import RobotGeometry
 
 
@@ -31,6 +32,7 @@ def row(a: np.ndarray, b: int) -> np.ndarray:
 
 
 def scalar(name: str, value) -> float:
+    reject_boolean(name, value)
     try:
         out = float(value)
     except (TypeError, ValueError):
@@ -87,6 +89,7 @@ def check_inputs(psi, qdot, theta, dt):
     Returns ``psi (B, 3n)``, ``qdot (B|1, 3)``, ``theta (B|1,)``, ``dt (B|1,)`` and
     whether ``psi`` was a single sample.
     """
+    reject_boolean("psi", psi)
     psi = np.asarray(psi, dtype=float)
     if psi.ndim not in (1, 2) or psi.shape[-1] == 0 or psi.shape[-1] % 3:
         raise ValueError(f"psi must have shape (3n,) or (B, 3n) with n >= 1, got shape {psi.shape}")
@@ -104,6 +107,7 @@ def check_inputs(psi, qdot, theta, dt):
             where = f"z[{i}]" if single else f"z[{b}, {i}]"
             raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {float(z[b, i])!r}")
 
+    reject_boolean("qdot", qdot)
     qdot = np.asarray(qdot, dtype=float)
     if qdot.shape == (3,):
         qdot2 = qdot[None]
@@ -123,6 +127,7 @@ def check_inputs(psi, qdot, theta, dt):
 
 
 def per_sample(name: str, value, B: int, single: bool) -> np.ndarray:
+    reject_boolean(name, value)
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
         out = arr.reshape(1)
@@ -134,6 +139,9 @@ def per_sample(name: str, value, B: int, single: bool) -> np.ndarray:
     if not np.isfinite(out).all():
         raise first_bad(name, arr, ~np.isfinite(arr), "finite")
     return out
+
+
+_BOOLS = (bool, np.bool_)
 
 
 def screen_single_sample(psi, qdot, theta, dt):
@@ -149,6 +157,8 @@ def screen_single_sample(psi, qdot, theta, dt):
     n3 = len(lst)
     if n3 == 0 or n3 % 3:
         return None
+    if isinstance(theta, _BOOLS) or isinstance(dt, _BOOLS) or (type(qdot) is not np.ndarray and any(isinstance(x, _BOOLS) for x in qdot)):
+        return None  # the full check names the boolean
     try:
         q = qdot.tolist() if type(qdot) is np.ndarray else [float(x) for x in qdot]
         theta, dt = float(theta), float(dt)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot._checks import require_finite
+from robot._checks import reject_boolean_fields, require_finite
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,7 @@ class PinholeCamera:
     focal_px: float = 320.0 / math.tan(math.radians(30.0))
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
         if not (math.isfinite(self.f) and self.f > 0):
             raise ValueError(f"f must be a finite number > 0, got f = {self.f!r}")
         if not (math.isfinite(self.focal_px) and self.focal_px > 0):

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot._checks import require_finite
+from robot._checks import reject_boolean_fields, require_finite
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,7 @@ class RobotGeometry:
     camera_height: float = 0.5
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
         for name in ("Dx", "Cx", "Cy", "camera_height"):
             value = getattr(self, name)
             if not isinstance(value, (int, float, np.floating, np.integer)) or not np.isfinite(value):

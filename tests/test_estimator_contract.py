@@ -241,6 +241,14 @@ BAD_INPUTS = {
     "batch-theta-(4,)-for-psi-(5,6)": ((np.stack([_PSI] * 5), _Q, np.zeros(4), 0.05), r"\btheta\b"),
     "batch-dt-(4,)-for-psi-(5,6)": ((np.stack([_PSI] * 5), _Q, 0.1, np.full(4, 0.05)), r"\bdt\b"),
     "batch-qdot-(4,3)-for-psi-(5,6)": ((np.stack([_PSI] * 5), np.zeros((4, 3)), 0.1, 0.05), r"\bqdot\b"),
+    # numpy reads True as 1: a boolean is refused, not taken as 1 s (or 1 rad, 1 m/s)
+    "dt-true": ((_PSI, _Q, 0.1, True), r"^dt must be a number, not a boolean"),
+    "dt-numpy-true": ((_PSI, _Q, 0.1, np.True_), r"^dt must be a number, not a boolean"),
+    "dt-boolean-array": ((np.stack([_PSI] * 2), _Q, 0.1, np.array([True, True])), r"^dt must be a number, not a boolean"),
+    "theta-false": ((_PSI, _Q, False, 0.05), r"^theta must be a number, not a boolean"),
+    "qdot-list-with-a-boolean": ((_PSI, [0.2, True, -0.1], 0.1, 0.05), r"^qdot must hold numbers, not booleans"),
+    "qdot-boolean-array": ((_PSI, np.array([True, False, False]), 0.1, 0.05), r"^qdot must be a number, not a boolean"),
+    "psi-list-with-a-boolean": (([0.1, -0.2, 0.3, 0.05, True, 1.5], _Q, 0.1, 0.05), r"^psi must hold numbers, not booleans"),
 }
 
 

@@ -233,3 +233,32 @@ def test_casadi_native_output_is_captured(capfd):
     # a good call still works and prints nothing
     assert np.isfinite(est.propagate(np.array([0.0, 0.5, 0.2]), np.array([1.0, 1.0, 0.0]), 0.0, 0.2)).all()
     assert capfd.readouterr() == ("", "")
+
+
+
+def _parameter_objects():
+    """(class, arguments with one boolean, the field named, the same arguments with a number)."""
+    from control.controller import ControlParams
+    from robot.camera import PinholeCamera
+    from robot.geometry import RobotGeometry
+    from robot.sim.encoders import EncoderModel
+    from robot.sim.platform import PlatformLimits
+    from robot.sim.vision import ImageFailure
+    from robot.sim.world import CircularObstacle, Wall
+
+    return [(RobotGeometry, {"Dx": True}, "Dx", {"Dx": 1.0}), (PinholeCamera, {"f": True}, "f", {"f": 1.0}),
+            (EncoderModel, {"delay_steps": True}, "delay_steps", {"delay_steps": 1}),
+            (EncoderModel, {"drift": (0.0, True, 0.0)}, "drift", {"drift": (0.0, 1.0, 0.0)}),
+            (PlatformLimits, {"radius": True}, "radius", {"radius": 1.0}),
+            (ImageFailure, {"start_step": True, "length_steps": 3}, "start_step", {"start_step": 1, "length_steps": 3}),
+            (Wall, {"start": (0.0, 0.0), "end": (1.0, True)}, "end", {"start": (0.0, 0.0), "end": (1.0, 1.0)}),
+            (CircularObstacle, {"center": (0.0, 0.0), "radius": True}, "radius", {"center": (0.0, 0.0), "radius": 1.0}),
+            (ControlParams, {"kv": True}, "kv", {"kv": 1.0})]
+
+
+@pytest.mark.parametrize("index", range(9))
+def test_booleans_are_not_numbers_in_any_parameter_object(index):
+    cls, bad, field, good = _parameter_objects()[index]
+    with pytest.raises(ValueError, match=rf"^{field} must (be a number, not a boolean|hold numbers, not booleans), got {field} = "):
+        cls(**bad)
+    cls(**good)  # the same value as a number is accepted

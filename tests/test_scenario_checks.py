@@ -278,7 +278,7 @@ def test_landmark_fields():
 
 
 def test_landmark_points_form():
-    pts = [[6.0, 0.0, 0.5], [6.0, 0.2, 0.7], [6, -1, 0]]
+    pts = [[6.0, 0.0, 0.5], [6.0, 0.2, 0.7], [6, -0.3, 0.3]]
     sc = build(landmark={"points": pts})
     assert sc.landmark.points.dtype == float
     np.testing.assert_array_equal(sc.landmark.points, np.array(pts, dtype=float))
@@ -538,7 +538,7 @@ def test_envelopes_left_out_take_the_defaults():
 
 def test_model_geometry_is_truth_plus_calibration():
     sc = build(robot={"Dx": 0.25, "Cx": 0.5, "Cy": -0.125, "camera_height": 0.75}, **{"camera.f": 2.0},
-               calibration={"Dx": 0.125, "Cx": -0.25, "Cy": 0.5, "f": 0.5})
+               calibration={"Dx": 0.125, "Cx": -0.25, "Cy": 0.5, "f": 0.5}, **{"goal.pose": [4.0, 0.0, 0.0]})
     g, f = sc.model_geometry()
     assert g == RobotGeometry(Dx=0.375, Cx=0.25, Cy=0.375, camera_height=0.75)
     assert f == 2.5 and sc.f == 2.0
@@ -636,8 +636,10 @@ def test_landmark_in_front_at_goal_boundary():
         scenarios.from_dict(_points_scenario(ok + [[5.0, 0.3, 0.5]], **EXACT))
     with pytest.raises(ScenarioError, match=r"^landmark point 0 is behind the camera at goal \(depth -0\.500 m\)$"):
         scenarios.from_dict(_points_scenario([[4.5, 0.0, 0.5]] + ok, **EXACT))
-    # just in front: accepted (it is in front at the start, at x about 0.15, anyway)
-    sc = scenarios.from_dict(_points_scenario(ok + [[5.0 + 1e-9, 0.3, 0.5]], **EXACT))
+    # just in front: not behind, but seen far outside the image (the next check)
+    with pytest.raises(ScenarioError, match=r"^landmark point 2 is outside the image at goal \(pixel "):
+        scenarios.from_dict(_points_scenario(ok + [[5.0 + 1e-9, 0.3, 0.5]], **EXACT))
+    sc = scenarios.from_dict(_points_scenario(ok + [[5.5, 0.1, 0.5]], **EXACT))
     assert sc.landmark.n == 3
     # several behind: the deepest one is named
     with pytest.raises(ScenarioError, match=r"^landmark point 1 is behind the camera at goal \(depth -0\.750 m\)$"):
@@ -657,7 +659,7 @@ def test_landmark_in_front_at_start():
         scenarios.from_dict(_points_scenario(ok + [[-2.0, 0.0, 0.5]], **changes))
     # the whole landmark behind the camera
     refused(r"^landmark point 0 is behind the camera at start", **{"start.pan": math.pi})
-    assert scenarios.from_dict(_points_scenario(ok + [[5.0 + 1e-9, 1.0, 0.5]], **changes)).landmark.n == 3
+    assert scenarios.from_dict(_points_scenario(ok + [[5.5, 0.1, 0.5]], **changes)).landmark.n == 3  # in front at both
 
 
 def test_check_on_a_built_scenario():
@@ -680,11 +682,11 @@ def test_check_on_a_built_scenario():
 def test_desired_features_by_hand():
     # goal (4.75, 0, 0), pan 0, Dx = Cx = 0.125, Cy = 0.25, camera height 0.5, f = 2:
     # camera centre (5, 0.25, 0.5); a point (x, y, h) has depth x - 5, s = f (-(h - 0.5), y - 0.25) / depth
-    points = [[6.0, 0.25, 0.5], [7.0, 1.25, 1.5], [5.5, -0.25, 0.0]]
+    points = [[6.0, 0.25, 0.5], [7.0, 0.75, 1.0], [5.5, 0.125, 0.375]]
     sc = scenarios.from_dict(_points_scenario(points, **EXACT, **{"robot.Cy": 0.25, "camera.f": 2.0}))
     s, z = sc.desired_features()
     np.testing.assert_allclose(z, [1.0, 2.0, 0.5], rtol=1e-15)
-    np.testing.assert_allclose(s, [0.0, 0.0, -1.0, 1.0, 2.0, -2.0], rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(s, [0.0, 0.0, -0.5, 0.5, 0.5, -0.5], rtol=1e-14, atol=1e-15)
     assert s.shape == (6,) and z.shape == (3,)
 
 
@@ -761,6 +763,23 @@ def test_failure_windows_past_the_run_are_said_clipped():
     refused(r"^failures must be an array of tables", failures={"start_step": 3})
 
 
+@pytest.mark.parametrize("key", ["walls", "circles", "failures"])
+@pytest.mark.parametrize("value", [5, {}, "wall", {"start": [0, 0]}])
+def test_an_array_of_tables_written_otherwise_is_named(key, value):
+    # `walls = 5` once failed with a bare TypeError, `circles = {}` ran with no circle
+    refused(rf"^{key} must be an array of tables \[\[{key}\]\], got {key} = ", **{key: value})
+    assert len(getattr(build(**{key: []}), "world").obstacles) == {"walls": 1, "circles": 1, "failures": 2}[key]
+
+
+def test_the_goal_view_must_be_inside_the_image():
+    # goal (4.75, 0, 0) with EXACT: camera centre (5, 0.02, 0.5); a point 1 m ahead and 1 m aside is at
+    # col 320 - 320 * 0.98 / 1 = 6.4 (inside), 1.1 m aside at -25.6 (outside)
+    inside = [[6.0, 0.0, 0.5], [6.0, 1.0, 0.5]]
+    assert scenarios.from_dict(_points_scenario(inside, **EXACT, **{"camera.focal_px": 320.0})).landmark.n == 2
+    with pytest.raises(ScenarioError, match=r"^landmark point 1 is outside the image at goal \(pixel -25\.6, 240\.0; "):
+        scenarios.from_dict(_points_scenario([[6.0, 0.0, 0.5], [6.0, 1.1, 0.5]], **EXACT, **{"camera.focal_px": 320.0}))
+
+
 # --------------------------------------------------------------------------------------------
 # boundaries left open by mutation testing (tests/mutation.py scenario)
 # --------------------------------------------------------------------------------------------
@@ -787,7 +806,9 @@ def test_landmark_points_empty_list():
 
 # start (0, 1, 0), pan 0, Dx = Cx = 0.125, Cy = 0: camera centre (0.25, 1, 0.5); with focal_px = 320 a point
 # (6.25, y, h) (depth 6) is at pixel col = 320 - 320 (y - 1) / 6, row = 240 - 320 (h - 0.5) / 6 (binary-exact)
-EDGE = {**EXACT, "robot.Cy": 0.0, "start.pan": 0.0, "camera.focal_px": 320.0, "walls": [], "circles": []}
+# the goal is the start: its view, checked after the start's, is the same
+EDGE = {**EXACT, "robot.Cy": 0.0, "start.pan": 0.0, "camera.focal_px": 320.0, "walls": [], "circles": [],
+        "goal.pose": [0.0, 1.0, 0.0], "goal.pan": 0.0}
 CENTRE = [6.25, 1.0, 0.5]
 
 

@@ -277,10 +277,7 @@ def _camera(data: dict, max_steps: int) -> CameraSensor:
     noise = _coerce("camera.feature_noise_px", cam.pop("feature_noise_px", 0.0), float)
     if not noise >= 0:
         raise ScenarioError(f"camera.feature_noise_px must be >= 0 pixels, got {noise!r}")
-    failures = data.get("failures", [])
-    if not isinstance(failures, list):
-        raise ScenarioError(f"failures must be an array of tables [[failures]], got {failures!r}")
-    windows = tuple(_build(ImageFailure, f"failures[{i}]", fl) for i, fl in enumerate(failures))
+    windows = tuple(_build(ImageFailure, f"failures[{i}]", fl) for i, fl in enumerate(_array_of_tables(data, "failures")))
     for i, w in enumerate(windows):
         if w.start_step == 0:
             raise ScenarioError(f"failures[{i}].start_step must be >= 1: at step 0 the estimator has no image to start from")
@@ -330,10 +327,18 @@ def _poses(data: dict) -> dict[str, tuple[np.ndarray, float]]:
     return poses
 
 
+def _array_of_tables(data: dict, key: str) -> list:
+    """``data[key]`` as written ``[[key]]`` (a list; its entries are checked as tables by :func:`_build`)."""
+    value = data.get(key, [])
+    if not isinstance(value, list):
+        raise ScenarioError(f"{key} must be an array of tables [[{key}]], got {key} = {value!r}")
+    return value
+
+
 def _world_and_sensors(data: dict) -> tuple[World, SonarRing, EncoderModel]:
     """``[[walls]]``, ``[[circles]]``, ``[sonar]`` (``beam_half_angle_deg`` in degrees) and ``[encoders]``."""
-    walls = tuple(_build(Wall, f"walls[{i}]", w) for i, w in enumerate(data.get("walls", [])))
-    circles = tuple(_build(CircularObstacle, f"circles[{i}]", c) for i, c in enumerate(data.get("circles", [])))
+    walls = tuple(_build(Wall, f"walls[{i}]", w) for i, w in enumerate(_array_of_tables(data, "walls")))
+    circles = tuple(_build(CircularObstacle, f"circles[{i}]", c) for i, c in enumerate(_array_of_tables(data, "circles")))
     sonar = _table("sonar", data.get("sonar", {}))
     if "beam_half_angle_deg" in sonar:
         sonar["beam_half_angle"] = math.radians(_coerce("sonar.beam_half_angle_deg", sonar.pop("beam_half_angle_deg"), float))
@@ -402,9 +407,9 @@ def check(scenario: Scenario) -> None:
 
 def _check_views(scenario: Scenario) -> None:
     """At the start every point is seen (in the image, not occluded): the paper's first hypothesis, and the
-    estimator's start."""
+    estimator's start. The goal view ``s*`` is inside the image too: the task must be one a camera can finish."""
     cam = scenario.camera.camera
-    for table, pose, pan in (("start", scenario.start_pose, scenario.start_pan),):
+    for table, pose, pan in (("start", scenario.start_pose, scenario.start_pan), ("goal", scenario.goal_pose, scenario.goal_pan)):
         px = cam.to_pixels(project(scenario.landmark.points, pose, pan, scenario.geometry, cam.f)[0])
         outside = ~((px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height))
         if outside.any():

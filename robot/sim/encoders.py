@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robot._checks import reject_boolean_fields
+
 
 @dataclass(frozen=True)
 class EncoderModel:
@@ -27,6 +29,7 @@ class EncoderModel:
     drift: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
         if int(self.delay_steps) != self.delay_steps or self.delay_steps < 0:
             raise ValueError(f"delay_steps must be an integer >= 0, got delay_steps = {self.delay_steps!r}")
         if not 0.0 <= self.delay_fraction < 1.0:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot._checks import require_positive_fields
+from robot._checks import reject_boolean_fields, require_positive_fields
 from robot.kinematics import move
 
 
@@ -28,6 +28,7 @@ class PlatformLimits:
     a_varpi: float = 6.0
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
         require_positive_fields(self, ("radius", "v_max", "w_max", "varpi_max", "a_v", "a_w", "a_varpi"))
 
     def apply(self, command, previous, dt: float) -> np.ndarray:

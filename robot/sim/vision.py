@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robot._checks import reject_boolean_fields
+
 from robot.camera import PinholeCamera
 from robot.geometry import RobotGeometry
 from robot.landmark import Landmark, camera_coordinates, camera_frame
@@ -35,6 +37,7 @@ class ImageFailure:
     length_steps: int
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
         if self.start_step < 0 or self.length_steps < 1:
             raise ValueError(
                 f"an image failure needs start_step >= 0 and length_steps >= 1, got {self.start_step!r}, {self.length_steps!r}"
@@ -66,6 +69,7 @@ class CameraSensor:
     failures: tuple[ImageFailure, ...] = ()
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
         if self.feature_noise_px < 0:
             raise ValueError(f"feature_noise_px must be >= 0, got feature_noise_px = {self.feature_noise_px!r}")
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot._checks import require_finite
+from robot._checks import reject_boolean_fields, require_finite
 
 
 @dataclass(frozen=True)
@@ -24,6 +24,7 @@ class Wall:
     height: float = 1.0
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
         a, b = require_finite("start", self.start), require_finite("end", self.end)
         if a.shape != (2,) or b.shape != (2,):
             raise ValueError(f"start and end must be (x, y) pairs, got start = {self.start!r}, end = {self.end!r}")
@@ -90,6 +91,7 @@ class CircularObstacle:
     height: float = 1.0
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
         c = require_finite("center", self.center)
         if c.shape != (2,):
             raise ValueError(f"center must be an (x, y) pair, got center = {self.center!r}")
