@@ -25,7 +25,7 @@ from control.avoidance import (
 from control.risk import Envelopes, HeldRisk, hold_and_release, mu_coll as mu_coll_raw, mu_occ as mu_occ_raw
 from control.visual_servoing import blend_visual_servoing, desired_interaction_pinv, visual_servoing_velocity
 from estimators.base import EstimatorState, Measurement
-from robot._checks import require_positive_fields
+from robot._checks import reject_boolean_fields, require_positive_fields
 from robot.geometry import RobotGeometry
 
 
@@ -47,10 +47,21 @@ class ControlParams:
     w_max: float = 1.0
     varpi_max: float = 1.5
     pan_guard: float = 1e-3
+    # Gain of the correction of the predicted features by the measured ones: 1 (the default) uses the
+    # measurement alone, as the paper does; below 1 averages the feature noise (``_filter_features``).
+    feature_gain: float = 1.0
+    # The paper's ablations (Sec. IV-A: a task "with or without taking into account the occlusion and/or
+    # collision phenomena"): off, mu_coll stays 0 (pure visual servoing); off, mu_occ stays 0 and a lost
+    # image leaves the controller with the last measured features (no reconstruction).
+    avoid_collisions: bool = True
+    handle_occlusions: bool = True
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
         require_positive_fields(self, ("lambda_vs", "lambda_gc", "k1", "k2", "kv", "kw", "tau_release", "v_max", "w_max",
                                        "varpi_max", "pan_guard"))
+        if not 0.0 < self.feature_gain <= 1.0:
+            raise ValueError(f"feature_gain must be in (0, 1], got feature_gain = {self.feature_gain!r}")
         if not -1.0 <= self.release_cos < 1.0:
             raise ValueError(f"release_cos must be in [-1, 1), got release_cos = {self.release_cos!r}")
 
@@ -65,6 +76,7 @@ class ControllerState:
     mu_coll: HeldRisk = HeldRisk()
     mu_occ: HeldRisk = HeldRisk()
     sense: int = 0  # rotation sense round the obstacle, chosen when the avoidance engages
+    s_filtered: np.ndarray | None = None  # the measured features the laws (8), (11) use (see ``_filter_features``)
 
 
 @dataclass(frozen=True)
@@ -128,17 +140,37 @@ class SwitchingController:
         n = self.z_star.size
         s_tilde, z_tilde = estimate.psi[: 2 * n], estimate.psi[2 * n :]
         available = bool(np.all(sensors.visible))
+        s_filtered = self._filter_features(state.s_filtered, sensors, s_tilde)
+        seen = replace(sensors, s=s_filtered)
         held_occ = self._occlusion_risk(state.mu_occ, sensors, available, dt)
         m_occ = held_occ.value
-        q_vs = self._visual_servoing(s_tilde, sensors, available, m_occ)
-        near = math.isfinite(sensors.d_coll) and sensors.d_coll < self.params.collision.plus
+        q_vs = self._visual_servoing(s_tilde, seen, available, m_occ)
+        near = self.params.avoid_collisions and math.isfinite(sensors.d_coll) and sensors.d_coll < self.params.collision.plus
         q_coll, guarded, sense = ((np.zeros(3), False, state.sense) if not near else
-                                  self._avoidance(s_tilde, z_tilde, sensors, available, m_occ, state.sense))
+                                  self._avoidance(s_tilde, z_tilde, seen, available, m_occ, state.sense))
         held_coll = self._collision_risk(state.mu_coll, sensors, near, dt)
         if not held_coll.engaged and held_coll.value == 0.0:
             sense = 0  # the avoidance is over: the next one chooses its sense afresh
         out = self._blend(q_vs, q_coll, held_coll.value, m_occ, guarded)
-        return out, replace(state, estimate=estimate, mu_coll=held_coll, mu_occ=held_occ, sense=sense)
+        return out, replace(state, estimate=estimate, mu_coll=held_coll, mu_occ=held_occ, sense=sense,
+                            s_filtered=s_filtered)
+
+    def _filter_features(self, prior: np.ndarray | None, sensors: SensorInput, s_tilde: np.ndarray) -> np.ndarray:
+        """Measured features for eqs. (8) and (11): eq. (5)'s prediction corrected by the measurement.
+
+        ``prior`` is last period's value moved by the estimator's own prediction over the period
+        (:meth:`predict`), so the camera's motion passes through without lag and only the feature
+        extraction's noise (about 1 pixel on the robot, Sec. IV) is averaged, with the gain
+        ``feature_gain``. Eq. (8) multiplies that noise by ``J_r^-1``, whose ``1 / D_x`` turns a
+        pixel into tenths of rad/s of ``omega``. A hidden point takes its estimate ``s~``, so the
+        filter restarts from the estimate when the image returns (Remark 1).
+        """
+        g = self.params.feature_gain
+        seen = np.repeat(np.asarray(sensors.visible, dtype=bool), 2)
+        s = np.asarray(sensors.s, dtype=float)
+        if prior is None:
+            return np.where(seen, s, s_tilde)
+        return np.where(seen, prior + g * (s - prior), s_tilde)
 
     def _estimate(self, estimate: EstimatorState | None, sensors: SensorInput) -> EstimatorState:
         """The estimate of ``psi = (s, z)`` after this period's measurement: reset, update or kept (Sec. II-D).
@@ -163,6 +195,8 @@ class SwitchingController:
         A total or partial loss of the features forces it to 1 (Sec. III-B).
         """
         p = self.params
+        if not p.handle_occlusions:
+            return HeldRisk()
         raw = mu_occ_raw(sensors.d_occ, p.occlusion) if available else 1.0
         return hold_and_release(prev, raw, available and sensors.d_occ > p.occlusion.plus, dt, p.tau_release)
 
@@ -203,8 +237,10 @@ class SwitchingController:
         return avoidance_velocity(q_mb[0], q_mb[1], pan_meas, pan_est, m_occ), g1 or g2, sense
 
     def _collision_risk(self, prev: HeldRisk, sensors: SensorInput, near: bool, dt: float) -> HeldRisk:
-        """``mu_coll`` (Sec. III-A) with the hold/release of Remark 2."""
+        """``mu_coll`` (Sec. III-A) with the hold/release of Remark 2; 0 without collision avoidance."""
         p, env = self.params, self.params.collision
+        if not p.avoid_collisions:
+            return HeldRisk()
         raw = mu_coll_raw(sensors.d_coll, env) if math.isfinite(sensors.d_coll) else 0.0
         # Release once outside xi_0 with the landmark (where the camera looks) on the far side of the
         # obstacle's normal: the obstacle no longer stands between the robot and its goal.
@@ -220,8 +256,16 @@ class SwitchingController:
         return ControlOutput(command, q, np.abs(q) > p.limits, m_coll, m_occ, q_vs, q_coll, guarded)
 
     def predict(self, state: ControllerState, qdot_measured, theta_measured: float, dt: float) -> ControllerState:
-        """Advance the estimate over the period with the encoders' velocities (eq. 5)."""
-        return replace(state, estimate=self.estimator.predict(state.estimate, qdot_measured, theta_measured, dt))
+        """Advance the estimate over the period with the encoders' velocities (eq. 5), and the filtered
+        features by the same predicted change. Without occlusion handling nothing moves: a lost point keeps
+        its last measured features."""
+        if not self.params.handle_occlusions:
+            return state
+        estimate = self.estimator.predict(state.estimate, qdot_measured, theta_measured, dt)
+        n2 = self.s_star.size
+        s_filtered = (None if state.s_filtered is None else
+                      state.s_filtered + (estimate.psi[:n2] - state.estimate.psi[:n2]))
+        return replace(state, estimate=estimate, s_filtered=s_filtered)
 
     @staticmethod
     def _choose_sense(alpha: float, theta: float) -> int:

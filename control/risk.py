@@ -31,6 +31,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from robot._checks import reject_boolean_fields
+
 
 @dataclass(frozen=True)
 class Envelopes:
@@ -42,6 +44,7 @@ class Envelopes:
     name: str = "d"
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
         if not (0 <= self.minus < self.zero < self.plus) or not all(map(math.isfinite, (self.minus, self.zero, self.plus))):
             raise ValueError(
                 f"envelopes must satisfy 0 <= {self.name}- < {self.name}0 < {self.name}+, got "

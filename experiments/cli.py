@@ -21,7 +21,7 @@ COMMANDS = {
     "sensitivity": "experiments.studies.sensitivity",
     "compare": "experiments.studies.compare",
 }
-STUDIES = ("ts", "duration", "sources", "depth")
+STUDIES = ("ts", "duration", "sources", "depth", "switching", "ablation")
 
 
 def count(text: str) -> int:
@@ -62,6 +62,12 @@ def _bench(sub) -> None:
     p.add_argument("--sweep", action="store_true", help="exact vs exact-jax point-steps/s for B = 1 .. 1e6")
 
 
+def _set_option(p) -> None:
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=None,
+                   help="override a scenario field by dotted path, as in sweep grids (repeatable), "
+                        "e.g. --set control.avoid_collisions=false --set camera.feature_noise_px=0.5")
+
+
 def _run(sub) -> None:
     p = sub.add_parser("run", help="one closed-loop run of a scenario: log, metrics.json and figures")
     p.add_argument("scenario", help="a built-in scenario name (see `visloss scenarios`) or a TOML file")
@@ -70,6 +76,7 @@ def _run(sub) -> None:
     p.add_argument("--seed", type=count, default=None, help="override the scenario's seed")
     p.add_argument("--measurement", choices=["geometric", "image"], default=None,
                    help="exact projections, or rendered images through the pipeline of Fig. 5 (default: the scenario's)")
+    _set_option(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--frames", action="store_true", help="also draw rendered frames with the detections (frames.png/pdf)")
     p.add_argument("--gif", action="store_true", help="also write an animated GIF of the rendered run (run.gif)")
@@ -85,6 +92,7 @@ def _compare(sub) -> None:
     p.add_argument("--quick", action="store_true", help="at most 600 steps per run (what CI runs)")
     p.add_argument("--measurement", choices=["geometric", "image"], default=None,
                    help="override every scenario's measurement (image: rendered frames through the pipeline)")
+    _set_option(p)
     p.add_argument("--replay", metavar="MANIFEST", help="rerun exactly what a manifest.json describes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -106,7 +114,8 @@ def _sensitivity_and_study(sub) -> None:
     p.add_argument("--out", default=None, help="output folder (default results/sensitivity-<scenario>)")
     p.add_argument("--quick", action="store_true", help="a 100-step window instead of 300")
 
-    p = sub.add_parser("study", help="a study of the reconstruction: ts, duration, sources or depth (data + figure)")
+    p = sub.add_parser("study", help="a study: ts, duration, sources, depth (the reconstruction), switching (Sec. IV-B's claim) or "
+                            "ablation (each mechanism off); data + figure")
     p.add_argument("study", choices=STUDIES)
     p.add_argument("--out", default=None, help="output folder (default results/study-<name>)")
     p.add_argument("--estimators", nargs="+", help="names to study (default: every registered estimator)")
@@ -155,9 +164,9 @@ def run_summary(m: dict) -> str:
 def run_command(args) -> int:
     """``visloss run SCENARIO --estimator NAME --out DIR``: one closed-loop run, written to disk."""
     import estimators
-    from experiments.sim import closed_loop, scenario as scenarios
+    from experiments.sim import closed_loop, overrides, scenario as scenarios
 
-    sc = scenarios.load(args.scenario)
+    sc = overrides.apply(scenarios.load(args.scenario).source, args.set)
     estimators.get(args.estimator)  # an unknown name fails here, listing the valid ones
     if args.measurement:
         sc = scenarios.with_fields(sc, measurement=args.measurement)
@@ -187,6 +196,9 @@ def study_command(args) -> int:
         from experiments.studies.depth import depth_study
 
         data = depth_study(out, quick=args.quick)
+    elif args.study in ("switching", "ablation"):
+        study = importlib.import_module(f"experiments.studies.{args.study}")
+        data = getattr(study, f"{args.study}_study")(out, quick=args.quick, show=not args.no_progress)
     else:
         from experiments.studies import reconstruction
 

@@ -179,13 +179,13 @@ def test_consistency_reduced_open_loop():
 
 def test_depth_converges_before_the_first_loss_in_exp_like():
     """The EKF learns depth from a guess 1.5 x the true start depth (4.89 m): within 5 % before the hand comes."""
-    base = depth_study.exp_like_source(max_steps=505)
+    base = depth_study.exp_like_source(max_steps=540)  # the hand comes at step 532
     sc0 = scenarios.from_dict(base)
     guess = 1.5 * depth_study.start_depth(sc0)
     log = closed_loop.run(scenarios.from_dict(dict(base, depth="ekf", depth_guess=guess)), "ekf")
     loss_start = metrics.loss_windows(log["visible"])[0][0]
     t_conv = depth_study.convergence_time(log)
-    assert t_conv < log["t"][loss_start]  # observed 5.94 s, the loss at 25 s
+    assert t_conv < log["t"][loss_start]  # the loss at about 26.6 s
     rel = np.abs(log["z_est"][loss_start] - log["z"][loss_start]) / log["z"][loss_start]
     assert rel.max() < 0.05
     assert log.aborted is None

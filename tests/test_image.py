@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,7 +32,9 @@ from robot.sim.world import CircularObstacle, Wall, World, segment_blocked
 
 from helpers import SEED
 
-SC = scenarios.load("paper-sim")
+# paper-sim's layout before issue #14 (tests/data/checks-base.toml): its start, 6 m or less from the landmark,
+# and its run, partly hidden by the circle for many steps, are what these tests were worked out on
+SC = scenarios.load(Path(__file__).parent / "data" / "checks-base.toml")
 CAM = SC.camera.camera
 GEO = SC.geometry
 LM = SC.landmark

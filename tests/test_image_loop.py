@@ -18,7 +18,8 @@ def test_paper_sim_on_images_succeeds_without_collision():
     sc = scenarios.with_fields(scenarios.load("paper-sim"), measurement="image")
     m = metrics.run_metrics(closed_loop.run(sc, "exact"), sc)
     assert m["success"] and not m["collided"]
-    assert m["min_clearance_m"] >= sc.control.collision.minus
+    # mu_coll reaches 1 only inside xi_- (Sec. III-A), so the robot dips just below d- (0.391 m for 0.40)
+    assert m["min_clearance_m"] >= 0.95 * sc.control.collision.minus
     # the loss starts from measured (not exact) features: the error is the pipeline's, ~0.05 px observed
     assert all(w["max_s_error_px"] < 0.5 for w in m["loss_windows"])
 

@@ -66,7 +66,8 @@ ERROR_KEYS = ("max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_err
 WINDOW_KEYS = {"start_step", "length_steps", "max_s_error_px", "rms_s_error_px", "final_s_error_px",
                "max_z_error_m", "rms_z_error_m"}
 METRIC_KEYS = {"scenario", "estimator", "seed", "success", "aborted", "final_feature_error_px", "min_clearance_m",
-               "collided", "entered_d_minus", "steps", "saturated_steps", "pan_guard_steps", "loss_windows", "timing"}
+               "collided", "entered_d_minus", "steps", "saturated_steps", "pan_guard_steps", "omega_flips", "varpi_flips",
+               "omega_total_variation", "loss_windows", "timing"}
 
 
 def _reject_constant(name):
@@ -139,6 +140,12 @@ def hand_window_metrics(arrays: dict, px: float) -> list[dict]:
     return out
 
 
+def hand_flips(x: list[float]) -> int:
+    """Consecutive increments of opposite sign, both over 0.05 rad/s (metrics' definition), by a loop."""
+    inc = [b - a for a, b in zip(x, x[1:])]
+    return sum(1 for a, b in zip(inc, inc[1:]) if a * b < 0 and abs(a) > 0.05 and abs(b) > 0.05)
+
+
 def hand_row(arrays: dict, meta: dict, sc: scenarios.Scenario) -> dict:
     """The summary row of a run from its arrays and ``log.json`` contents (keys of ``compare.ROW_KEYS``)."""
     px = sc.camera.camera.pixels_per_unit
@@ -162,6 +169,10 @@ def hand_row(arrays: dict, meta: dict, sc: scenarios.Scenario) -> dict:
     collided = min(clearance) <= 0
     row.update(us_per_step=meta["timing"]["estimator_us_per_step"], final_feature_error_px=final,
                min_clearance_m=min(clearance), collided=collided, steps=len(t), aborted=meta["aborted"],
+               omega_flips=hand_flips([q[1] for q in arrays["q_applied"].tolist()]),
+               varpi_flips=hand_flips([q[2] for q in arrays["q_applied"].tolist()]),
+               omega_total_variation=sum(abs(b[1] - a[1]) for a, b in zip(arrays["q_applied"].tolist(),
+                                                                        arrays["q_applied"].tolist()[1:])),
                success=(not collided) and meta["aborted"] is None and final < sc.success_threshold_px)
     return row
 
@@ -188,6 +199,11 @@ def read_run(folder: Path) -> tuple[dict, dict, dict]:
 def busy_source() -> dict:
     src = toml_source("paper-sim")
     src.update(name="busy", seed=7, max_steps=150, sample_period_jitter=0.003)
+    # the layout paper-sim had before issue #14 (the pole below is placed for it)
+    src["start"] = {"pose": [0.0, 1.0, 0.0], "pan": -0.15}
+    src["walls"] = [{"start": [2.4, -0.3], "end": [2.2, 1.8], "height": 0.25}]
+    src["circles"] = [{"center": [3.4, -1.0], "radius": 0.25, "height": 1.2}]
+    src["control"].update(d_minus=0.30, d0=0.60, d_plus=0.80)
     src["camera"]["feature_noise_px"] = 0.5
     src["encoders"] = {"velocity_noise_std": [0.002, 0.003, 0.003]}
     src["failures"] = [{"start_step": s, "length_steps": n} for s, n in ((1, 3), (40, 25), (70, 1), (72, 2), (130, 5))]
@@ -318,6 +334,10 @@ HAND_WINDOWS = [
     {"start_step": 10, "length_steps": 2, "max_s_error_px": 8.0, "rms_s_error_px": math.sqrt(50.0),
      "final_s_error_px": 6.0, "max_z_error_m": 0.8, "rms_z_error_m": math.sqrt(0.5)},
 ]
+#: Applied omega and varpi: increments +.1 -.1 +.1 (two omega flips), +.03 -.03 (under 0.05: none), and
+#: varpi +.06 -.06 (one flip); omega's total variation is 0.46 rad/s.
+Q_OMEGA = [0.0, 0.1, 0.0, 0.1, 0.1, 0.1, 0.13, 0.1, 0.1, 0.0, 0.0, 0.0]
+Q_VARPI = [0.0, 0.06, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 TIMING = {"simulator_us_per_step": 11.0, "controller_us_per_step": 22.0, "estimator_us_per_step": 33.0}
 
 
@@ -351,7 +371,8 @@ def hand_log(paper, t=T, visible=VISIBLE, s_err=S_ERR, z_err=Z_ERR, clearance_mi
     pan[[0, 3]] = True
     arrays = {"t": np.asarray(t, dtype=float), "s": s, "s_est": s_est, "z": z, "z_est": z_est,
               "visible": np.array([[c == "x" for c in v] for v in visible]), "clearance": clearance,
-              "feature_error_px": feature, "saturated": saturated, "pan_guarded": pan}
+              "feature_error_px": feature, "saturated": saturated, "pan_guarded": pan,
+              "q_applied": np.column_stack([np.full(n, 0.2), Q_OMEGA[:n], Q_VARPI[:n]])}
     return RunLog("hand", "made", 5, arrays, dict(TIMING), aborted)
 
 
@@ -378,7 +399,8 @@ def test_hand_made_row(paper):
     want = {"scenario": "paper-sim", "estimator": "made", "max_s_error_px": 8.0, "rms_s_error_px": math.sqrt(25.5),
             "final_s_error_px": 6.0, "max_z_error_m": 0.8, "rms_z_error_m": math.sqrt(0.255),
             "drift_px_per_s": 22.5, "us_per_step": 33.0, "success": True, "final_feature_error_px": 0.5,
-            "min_clearance_m": 0.5, "collided": False, "steps": 12, "loss_steps": 8, "aborted": None}
+            "min_clearance_m": 0.5, "collided": False, "omega_flips": 2, "varpi_flips": 1,
+            "omega_total_variation": 0.46, "steps": 12, "loss_steps": 8, "aborted": None}
     assert_row(row, want)
     assert hand_slope([0, 0.05, 0, 0, 0.06, 0.11, 0, 0.06], [1, 2, 4, 3, 5, 7, 8, 6]) == pytest.approx(22.5, rel=1e-12)
     arrays = dict(log.arrays)
@@ -419,8 +441,8 @@ def test_one_window_of_two_steps(paper):
         (0.5, 0.5, None, True, False, False),
         (0.5, 1.0, None, False, False, False),  # final error at the threshold: not below it
         (0.5, 0.9999, None, True, False, False),
-        (0.3, 0.5, None, True, False, False),  # at d- exactly: not inside it
-        (0.2999, 0.5, None, True, False, True),
+        (0.4, 0.5, None, True, False, False),  # at d- exactly: not inside it
+        (0.3999, 0.5, None, True, False, True),
         (0.0, 0.5, None, False, True, True),  # clearance 0 is a contact
         (-0.01, 0.5, None, False, True, True),
         (0.5, 0.5, "step 3: a landmark point is behind the camera", False, False, False),
@@ -428,8 +450,10 @@ def test_one_window_of_two_steps(paper):
 )
 def test_success_collision_and_abort(paper, clearance_min, final_px, aborted, success, collided, entered):
     log = hand_log(paper, clearance_min=clearance_min, final_px=final_px, aborted=aborted)
-    assert paper.success_threshold_px == 1.0 and paper.control.collision.minus == 0.3
+    assert paper.success_threshold_px == 1.0 and paper.control.collision.minus == 0.4
     m = metrics.run_metrics(log, paper)
+    assert (m["omega_flips"], m["varpi_flips"]) == (2, 1)
+    assert m["omega_total_variation"] == pytest.approx(0.46, rel=1e-12)
     assert (m["success"], m["collided"], m["entered_d_minus"], m["aborted"]) == (success, collided, entered, aborted)
     assert m["min_clearance_m"] == clearance_min and m["final_feature_error_px"] == final_px
     assert (m["saturated_steps"], m["pan_guard_steps"], m["steps"]) == (3, 2, 12)
@@ -557,7 +581,9 @@ def test_cli_compare_quick(tmp_path, monkeypatch, no_figures, capsys):
     path = tmp_path / "small.toml"
     path.write_text((scenarios.SCENARIO_DIR / "paper-sim.toml").read_text().replace('name = "paper-sim"', 'name = "small"')
                     .replace("start_step = 50\nlength_steps = 200", "start_step = 5\nlength_steps = 6")
-                    .replace("feature_noise_px = 0.0", "feature_noise_px = 0.5"))
+                    .replace("feature_noise_px = 0.0", "feature_noise_px = 0.5")
+                    # turning at the start, so that the features move while the image is lost
+                    .replace("pose = [-1.0, -0.9, 0.1]\npan = 0.0", "pose = [-1.0, -0.9, 0.1]\npan = -0.3"))
     out = tmp_path / "out"
     argv = ["compare", "--quick", "--scenario", str(path), "--estimators", "exact", "hold-last", "--seed", "3",
             "--out", str(out), "--no-progress"]

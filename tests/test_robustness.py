@@ -262,3 +262,29 @@ def test_booleans_are_not_numbers_in_any_parameter_object(index):
     with pytest.raises(ValueError, match=rf"^{field} must (be a number, not a boolean|hold numbers, not booleans), got {field} = "):
         cls(**bad)
     cls(**good)  # the same value as a number is accepted
+
+
+def test_every_json_the_studies_and_a_sweep_write_is_strict(tmp_path, capsys):
+    """Studies (reduced sizes) and a one-cell sweep with its report: every JSON file parses strictly."""
+    import dask.distributed as dd
+
+    from experiments.studies import sweep
+
+    for folder, argv in (("depth", ["study", "depth", "--quick"]),
+                         ("ts", ["study", "ts", "--quick", "--estimators", "exact", "euler", "--no-progress"]),
+                         ("validate", ["validate", "--quick", "--estimators", "exact", "euler", "--no-progress"])):
+        assert _cli(capsys, *argv, "--out", str(tmp_path / folder))[0] == 0
+    one = {"name": "one", "scenario": "paper-sim", "estimators": ["exact"], "seeds": 1, "max_steps": 20}
+    cluster = dd.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None)
+    client = dd.Client(cluster)
+    try:
+        sweep.run_sweep(one, tmp_path / "sweep", client=client, progress=False)
+    finally:
+        client.close()
+        cluster.close()
+    sweep.report(tmp_path / "sweep")
+    for folder in ("depth", "ts", "validate", "sweep"):
+        files = sorted((tmp_path / folder).rglob("*.json"))
+        assert files, folder
+        for f in files:
+            _strict(f)

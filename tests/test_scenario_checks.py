@@ -33,12 +33,15 @@ from robot.sim.world import CircularObstacle, Wall
 PAPER_TOML = scenarios.SCENARIO_DIR / "paper-sim.toml"
 EXP_TOML = scenarios.SCENARIO_DIR / "exp-like.toml"
 PAPER = tomllib.loads(PAPER_TOML.read_text())
+# The checks are tested on a scenario of their own: paper-sim's layout before issue #14 changed it (the
+# geometry of these tests, points in and out of the image, clearances, is worked out by hand around it).
+BASE = tomllib.loads((Path(__file__).parent / "data" / "checks-base.toml").read_text())
 EXP = tomllib.loads(EXP_TOML.read_text())
 
 _MISSING = object()
 
 
-def _data(base=PAPER, **changes):
+def _data(base=BASE, **changes):
     """A deep copy of ``base`` with dotted paths changed (``_MISSING`` deletes); ``__`` stands for ``.``."""
     data = copy.deepcopy(base)
     for dotted, value in changes.items():
@@ -57,15 +60,15 @@ def _put(data, dotted: str, value):
         node[keys[-1]] = value
 
 
-def with_(base=PAPER, **changes) -> dict:
+def with_(base=BASE, **changes) -> dict:
     return _data(base, **changes)
 
 
-def build(base=PAPER, **changes) -> Scenario:
+def build(base=BASE, **changes) -> Scenario:
     return scenarios.from_dict(_data(base, **changes))
 
 
-def refused(pattern: str, base=PAPER, **changes) -> str:
+def refused(pattern: str, base=BASE, **changes) -> str:
     """``from_dict`` of the changed data raises ``ScenarioError`` whose message matches ``pattern`` (re.search)."""
     data = _data(base, **changes)
     with pytest.raises(ScenarioError, match=pattern) as info:
@@ -75,7 +78,7 @@ def refused(pattern: str, base=PAPER, **changes) -> str:
 
 def minimal(**extra) -> dict:
     """Only what has no default: name, sample_period, max_steps, landmark, start, goal."""
-    data = {k: copy.deepcopy(PAPER[k]) for k in ("name", "sample_period", "max_steps", "landmark", "start", "goal")}
+    data = {k: copy.deepcopy(BASE[k]) for k in ("name", "sample_period", "max_steps", "landmark", "start", "goal")}
     data.update(extra)
     return data
 
@@ -139,13 +142,13 @@ def test_paper_sim_values():
     assert sc.camera.camera == PinholeCamera(f=1.0, width=640, height=480)
     assert sc.camera.feature_noise_px == 0.0 and sc.camera.failures == (ImageFailure(50, 200),)
     assert sc.landmark.n == 9
-    np.testing.assert_array_equal(sc.start_pose, [0.0, 1.0, 0.0])
+    np.testing.assert_array_equal(sc.start_pose, [-1.0, -0.9, 0.1])
     np.testing.assert_array_equal(sc.goal_pose, [4.8, 0.0, 0.0])
-    assert (sc.start_pan, sc.goal_pan) == (-0.15, 0.0)
-    assert sc.world.obstacles == (Wall((2.4, -0.3), (2.2, 1.8), 0.25), CircularObstacle((3.4, -1.0), 0.25, 1.2))
+    assert (sc.start_pan, sc.goal_pan) == (0.0, 0.0)
+    assert sc.world.obstacles == (Wall((1.8, -1.0), (2.2, 1.3), 0.25), CircularObstacle((3.0, 0.45), 0.25, 1.2))
     assert sc.sonar == SonarRing() and sc.encoders == EncoderModel()
-    assert sc.control == ControlParams(lambda_vs=0.5, lambda_gc=2.0, k1=0.1, k2=1.0, kv=0.5, kw=0.8, v_max=0.3,
-                                       collision=Envelopes(0.30, 0.60, 0.80, "d"),
+    assert sc.control == ControlParams(lambda_vs=0.5, lambda_gc=2.0, k1=0.1, k2=1.0, kv=0.5, kw=0.8, v_max=0.3, feature_gain=0.25,
+                                       collision=Envelopes(0.40, 0.50, 0.70, "d"),
                                        occlusion=Envelopes(20.0, 60.0, 100.0, "D"))
     assert sc.control.collision.name == "d" and sc.control.occlusion.name == "D"
     assert sc.calibration == Calibration()
@@ -233,7 +236,7 @@ def test_unknown_top_level_field():
     ("circles.0", "circles[0]"), ("failures.0", "failures[0]"),
 ])
 def test_unknown_key_in_a_table(table, where):
-    data = with_(EXP if table in ("encoders", "hand_occlusion") else PAPER)
+    data = with_(EXP if table in ("encoders", "hand_occlusion") else BASE)
     for name in ("calibration", "sonar", "encoders", "hand_occlusion"):
         data.setdefault(name, {})
     _put(data, table + ".wheels", 2)
@@ -253,7 +256,8 @@ def test_unknown_key_lists_the_valid_fields():
 def test_control_envelopes_only_by_their_six_keys():
     # the Envelopes fields are not settable directly, only through d_minus, d0, ... (skip)
     msg = refused(r"^\[control\] has no field 'collision'", **{"control.collision": [0.3, 0.6, 0.8]})
-    assert "collision" not in msg.split("valid fields:")[1] and "occlusion" not in msg.split("valid fields:")[1]
+    valid = msg.split("valid fields:")[1].replace(",", " ").split()
+    assert "collision" not in valid and "occlusion" not in valid  # the dataclass's Envelopes fields are not TOML fields
     refused(r"^\[control\] has no field 'occlusion'", **{"control.occlusion": 1.0})
 
 
@@ -264,7 +268,7 @@ def test_start_goal_need_exactly_pose_and_pan(table):
     refused(rf"^\[{table}\] must have exactly the fields pose", **{f"{table}.pose": _MISSING})
     refused(rf"^\[{table}\] must have exactly the fields pose", **{table: _MISSING})
     refused(rf"^\[{table}\] must have exactly the fields pose", **{table: [0.0, 1.0, 0.0]})
-    build(**{table: {"pan": PAPER[table]["pan"], "pose": PAPER[table]["pose"]}})  # order does not matter
+    build(**{table: {"pan": BASE[table]["pan"], "pose": BASE[table]["pose"]}})  # order does not matter
 
 
 def test_landmark_fields():
@@ -330,7 +334,7 @@ def test_landmark_grid_by_hand():
 ])
 def test_bool_is_not_a_number(path, pattern):
     data = with_(EXP)
-    data.update(failures=[{"start_step": 50, "length_steps": 200}], walls=copy.deepcopy(PAPER["walls"]),
+    data.update(failures=[{"start_step": 50, "length_steps": 200}], walls=copy.deepcopy(BASE["walls"]),
                 calibration={}, sonar={}, depth_guess=5.0)
     data["control"].update(D_minus=20.0, D0=60.0, D_plus=100.0)
     scenarios.from_dict(copy.deepcopy(data))  # the base is fine
@@ -517,7 +521,7 @@ def test_envelopes(keys, name):
         refused(rf"^control\.{lo}, control\.{mid}, control\.{hi} must satisfy 0 <= {lo} < {mid} < {hi}, "
                 rf"got {lo} = [^,]+, {mid} = [^,]+, {hi} = [^,\s]+$", **{f"control.{k}": v for k, v in zip(keys, vals)})
     for given in ((lo,), (lo, mid), (mid, hi), (hi,)):
-        data = with_(**{"control": {k: v for k, v in PAPER["control"].items() if k not in keys}})
+        data = with_(**{"control": {k: v for k, v in BASE["control"].items() if k not in keys}})
         data["control"].update({k: 0.5 for k in given})
         with pytest.raises(ScenarioError, match=rf"^\[control\] needs all of {lo}, {mid}, {hi} together, "
                                                 rf"got {', '.join(given)}$"):
@@ -525,7 +529,7 @@ def test_envelopes(keys, name):
 
 
 def test_envelopes_left_out_take_the_defaults():
-    ctl = {k: v for k, v in PAPER["control"].items() if k not in ("d_minus", "d0", "d_plus")}
+    ctl = {k: v for k, v in BASE["control"].items() if k not in ("d_minus", "d0", "d_plus")}
     sc = build(control=ctl)
     assert sc.control.collision == ControlParams().collision
     assert sc.control.occlusion == Envelopes(20.0, 60.0, 100.0, "D")
@@ -703,8 +707,8 @@ def test_with_fields_changes_and_rechecks():
     with pytest.warns(scenarios.ScenarioWarning, match=r"failures\[0\] starts at step 50"):
         image = scenarios.with_fields(sc, measurement="image", max_steps=10)
     assert (image.measurement, image.max_steps, image.name) == ("image", 10, "paper-sim")
-    assert image.source == {**PAPER, "measurement": "image", "max_steps": 10}
-    assert sc.measurement == "geometric" and sc.source == PAPER  # the original is untouched
+    assert image.source == {**BASE, "measurement": "image", "max_steps": 10}
+    assert sc.measurement == "geometric" and sc.source == BASE  # the original is untouched
     with pytest.raises(ScenarioError, match=r"^max_steps must be >= 1"):
         scenarios.with_fields(sc, max_steps=0)
     with pytest.raises(ScenarioError, match=r"^depth = 'ekf' needs depth_guess"):
@@ -723,7 +727,7 @@ def test_to_config_round_trip(base):
 
 def test_to_config_round_trip_with_every_table():
     data = with_(EXP, depth="ekf", depth_guess=5.0, measurement="image", calibration={"Dx": 0.01, "f": -0.02},
-                 sonar={"beam_half_angle_deg": 15.0, "noise_std": 0.01}, walls=copy.deepcopy(PAPER["walls"]),
+                 sonar={"beam_half_angle_deg": 15.0, "noise_std": 0.01}, walls=copy.deepcopy(BASE["walls"]),
                  failures=[{"start_step": 3, "length_steps": 4}], hand_occlusion={"delay_steps": 2})
     sc = scenarios.from_dict(copy.deepcopy(data))
     assert scenarios.to_config(sc) == data

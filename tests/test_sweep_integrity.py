@@ -339,7 +339,7 @@ def test_scalar():
 def test_run_cell_rows():
     cell = sweep.plan(spec(seeds=2, runs_per_task=2, estimators=["euler"],
                            grid={"camera.feature_noise_px": [1.0], "failures.0.start_step": [5],
-                                 "failures.0.length_steps": [10], "start.pose": [[0.0, 1.0, 0.0]]}))[0]
+                                 "failures.0.length_steps": [10], "start.pose": [[0.0, -1.0, 0.0]]}))[0]
     rows = sweep.run_cell(cell.scenario, cell.estimator, cell.seeds, cell.overrides, cell.key)
     assert [r["seed"] for r in rows] == [0, 1]
     for r in rows:

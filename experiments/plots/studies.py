@@ -111,3 +111,59 @@ def convergence_figure(orders: dict[str, list[tuple[int, float]]], period: float
 def validate_figures(orders: dict[str, list[tuple[int, float]]], period: float = 0.5) -> dict:
     """The figures of ``visloss validate`` by file stem: ``convergence`` (error against step size)."""
     return {"convergence": convergence_figure(orders, period)}
+
+
+def switching_figure(rows: list[dict]):
+    """``visloss study switching``: error growth in the switching and the steady steps of the loss, per step
+    (left) and per metre travelled (right), for each sensor variant."""
+    plt = pyplot()
+    names = [r["variant"] for r in rows]
+    x = np.arange(len(names))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    for ax, unit, label in ((axes[0], "px_per_step", "[px/step]"), (axes[1], "px_per_metre", "[px per metre travelled]")):
+        ax.bar(x - 0.2, [r[f"switching_{unit}"] for r in rows], 0.4, label="switching steps (mu_coll moving)")
+        ax.bar(x + 0.2, [r[f"steady_{unit}"] for r in rows], 0.4, label="steady steps")
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
+        ax.set_ylabel(f"growth of ||s - s~|| in the loss {label}")
+        ax.grid(True, axis="y", alpha=0.3)
+    axes[0].set_title("exp-like, exact estimator (eq. 6): per step", fontsize=9)
+    axes[1].set_title("per metre: the switching steps are the fast ones", fontsize=9)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+#: the ablation study's variants, each in its own colour and line style
+_VARIANT_STYLE = {"full controller": ("k", "-"), "no collision avoidance": ("tab:red", "--"),
+                  "no occlusion handling": ("tab:blue", "-."), "neither": ("tab:purple", ":")}
+
+
+def ablation_figure(runs: dict, rows: list[dict]):
+    """``visloss study ablation``: the paths of each variant over the scenario's map, one panel per scenario.
+
+    A path that collides ends in a cross, one whose task is lost in a circle; the legend gives each outcome.
+    """
+    from experiments.plots.runs import draw_map
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(runs), figsize=(6 * len(runs), 5.2), squeeze=False)
+    for ax, (name, (sc, logs)) in zip(axes[0], runs.items()):
+        draw_map(ax, sc, envelopes=False)
+        for variant, log in logs.items():
+            r = next(r for r in rows if r["scenario"] == name and r["variant"] == variant)
+            color, style = _VARIANT_STYLE.get(variant, ("0.5", "-"))
+            outcome = "collided" if r["collided"] else "success" if r["success"] else "task lost"
+            pose = log["pose"]
+            ax.plot(pose[:, 0], pose[:, 1], style, color=color, lw=1.4, label=f"{variant}: {outcome}")
+            # where the run ended: a cross at a collision, a circle where the task was lost
+            if r["collided"] or not r["success"]:
+                ax.plot(*pose[-1, :2], "x" if r["collided"] else "o", color=color, ms=8, mew=2, mfc="none")
+        ax.plot(*sc.goal_pose[:2], "*", color="k", ms=10)
+        ax.set_title(f"{name} (exact estimator); * goal", fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.24), ncol=2)  # below: the map stays clear
+    fig.tight_layout()
+    return fig

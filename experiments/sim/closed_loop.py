@@ -37,6 +37,7 @@ from experiments.sim.scenario import Scenario, to_config
 from experiments.sim.tuning import create_estimator
 from robot.interaction import interaction_matrix
 from robot.landmark import split_psi
+from robot.obstacle_tracking import advance as advance_track, track_obstacle
 from robot.sim.encoders import Encoders
 from robot.sim.platform import PlatformState
 
@@ -57,6 +58,8 @@ class _Loop:
         self.cstate = self.controller.initial_state()
         self.platform = PlatformState(scenario.start_pose.astype(float), float(scenario.start_pan), np.zeros(3))
         self.encoders = Encoders(scenario.encoders)
+        self.track = None  # the obstacle being avoided, from the sonar ranges and the odometry only
+        self.tracker = scenario.sonar.tracker()
         self.depth = DepthSource(scenario, bool(getattr(est, "learns_depth", False)))
         self.px = scenario.camera.camera.pixels_per_unit
         if scenario.measurement == "image":
@@ -78,9 +81,11 @@ class _Loop:
             self.aborted = f"step {k}: a landmark point is behind the camera"
             return None
         sonar = sc.sonar.read(sc.world, p.pose, sc.limits.radius, self.rng)
+        seen, self.track = track_obstacle(self.track, sonar.ranges, sc.sonar.bearings(), sc.limits.radius, self.tracker,
+                                          sc.sample_period)
         theta_meas = self.encoders.read_pan(p.theta, self.rng)
         depth = self.depth.observe(obs)
-        return obs, sonar, SensorInput(obs.s, obs.visible, depth, sonar.d_coll, sonar.alpha, obs.d_occ, theta_meas)
+        return obs, seen, SensorInput(obs.s, obs.visible, depth, seen.d_coll, seen.alpha, obs.d_occ, theta_meas)
 
     def record(self, obs, sonar, out, applied, clearance) -> None:
         s_est, z_est = split_psi(self.cstate.estimate.psi)
@@ -105,6 +110,8 @@ class _Loop:
         q_meas = self.encoders.read_velocity(applied, self.rng)
         self.t += T_actual
         self.rows["q_measured"].append(q_meas)
+        # the tracked obstacle's points, moved as the odometry says the robot moved (nominal period)
+        self.track = advance_track(self.track, float(q_meas[0]), float(q_meas[1]), T)
         c0 = time.perf_counter()
         try:
             self.cstate = self.controller.predict(self.cstate, q_meas, theta_meas, T)

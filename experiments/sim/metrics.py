@@ -14,6 +14,13 @@ one window, or of all windows pooled, :func:`error_stats` gives
 ``loss_steps`` and the drift ``drift_px_per_s``: the least-squares slope of
 ``||s - s~||`` against the time since the start of its window (``summary.csv``).
 A run without loss has no window and NaN pooled errors.
+
+The smoothness of the applied commands (the paper's "smoothly switches",
+Sec. III-E), from the increments ``q_applied[k+1] - q_applied[k]``:
+``omega_flips`` and ``varpi_flips`` count consecutive increments of opposite
+sign that both exceed :data:`FLIP_THRESHOLD` (rad/s) in magnitude
+(:func:`flips`); ``omega_total_variation`` is the sum of the increments'
+magnitudes of ``omega`` (rad/s).
 """
 
 from __future__ import annotations
@@ -21,6 +28,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+#: Increments of the applied command smaller than this (rad/s) do not count as a flip.
+FLIP_THRESHOLD = 0.05
 
 #: Keys of :func:`error_stats`, in the order of the tables.
 ERROR_KEYS = ("max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m", "rms_z_error_m")
@@ -76,6 +86,22 @@ def pooled_stats(log, pixels_per_unit: float) -> dict[str, float | int]:
     return {**error_stats(se, z_err[idx]), "drift_px_per_s": slope, "loss_steps": int(idx.size)}
 
 
+def flips(x: np.ndarray, threshold: float = FLIP_THRESHOLD) -> int:
+    """Consecutive increments of ``x`` of opposite sign, both larger than ``threshold`` in magnitude."""
+    if not threshold >= 0:
+        raise ValueError(f"threshold must be >= 0, got threshold = {threshold!r}")
+    d = np.diff(np.asarray(x, dtype=float))
+    a, b = d[:-1], d[1:]
+    return int(np.sum((a * b < 0) & (np.abs(a) > threshold) & (np.abs(b) > threshold)))
+
+
+def command_smoothness(q_applied: np.ndarray) -> dict[str, float | int]:
+    """``omega_flips``, ``varpi_flips`` and ``omega_total_variation`` of the applied ``(v, omega, varpi)``."""
+    q = np.asarray(q_applied, dtype=float)
+    return {"omega_flips": flips(q[:, 1]), "varpi_flips": flips(q[:, 2]),
+            "omega_total_variation": float(np.abs(np.diff(q[:, 1])).sum())}
+
+
 def run_metrics(log, scenario) -> dict:
     """The keys of ``metrics.json``: identity, outcome, safety, counters, loss windows, timing.
 
@@ -101,6 +127,7 @@ def run_metrics(log, scenario) -> dict:
         "steps": log.steps,
         "saturated_steps": int(log["saturated"].any(axis=1).sum()),
         "pan_guard_steps": int(log["pan_guarded"].sum()),
+        **command_smoothness(log["q_applied"]),
         "loss_windows": window_stats(log, pixels_per_unit),
         "timing": log.timing,
     }

@@ -166,6 +166,10 @@ def _coerce(where: str, value: Any, kind) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ScenarioError(f"{where} must be an integer, got {value!r}")
         return value
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{where} must be true or false, got {value!r}")
+        return value
     if kind is str:
         if not isinstance(value, str):
             raise ScenarioError(f"{where} must be a string, got {value!r}")

@@ -17,7 +17,9 @@ RMS over all lost steps, and the value at the last lost step), ``max_z_error_m``
 ``rms_z_error_m`` (``||z - z~||``), ``drift_px_per_s`` (least-squares slope of
 ``||s - s~||`` against the time since the start of its loss window, pooled over
 windows), ``us_per_step`` (estimator time per step), ``success``,
-``final_feature_error_px``, ``min_clearance_m``, ``collided``, plus ``steps``,
+``final_feature_error_px``, ``min_clearance_m``, ``collided``, ``omega_flips``,
+``varpi_flips``, ``omega_total_variation`` (the smoothness of the applied commands,
+:mod:`experiments.sim.metrics`), plus ``steps``,
 ``loss_steps`` and ``aborted``. Every value but ``us_per_step`` is
 bit-identical between reruns with the same seed.
 """
@@ -33,7 +35,7 @@ from pathlib import Path
 import estimators as _estimators
 from experiments import provenance
 from experiments.sim import closed_loop
-from experiments.sim import scenario as scenarios
+from experiments.sim import overrides, scenario as scenarios
 from experiments.sim.metrics import pooled_stats, run_metrics
 from experiments.sim.runlog import RunLog
 
@@ -43,7 +45,7 @@ QUICK_MAX_STEPS = 600
 FINGERPRINT = "run.json"
 ROW_KEYS = ("scenario", "estimator", "max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m",
             "rms_z_error_m", "drift_px_per_s", "us_per_step", "success", "final_feature_error_px", "min_clearance_m",
-            "collided", "steps", "loss_steps", "aborted")
+            "collided", "omega_flips", "varpi_flips", "omega_total_variation", "steps", "loss_steps", "aborted")
 
 
 def default_estimators() -> list[str]:
@@ -57,8 +59,8 @@ def row(log: RunLog, sc: scenarios.Scenario) -> dict:
     m = run_metrics(log, sc)
     out = {"scenario": sc.name, "estimator": log.estimator, **pooled_stats(log, sc.camera.camera.pixels_per_unit),
            "us_per_step": float(log.timing["estimator_us_per_step"])}
-    out.update({k: m[k] for k in ("success", "final_feature_error_px", "min_clearance_m", "collided", "steps",
-                                  "aborted")})
+    out.update({k: m[k] for k in ("success", "final_feature_error_px", "min_clearance_m", "collided", "omega_flips",
+                                  "varpi_flips", "omega_total_variation", "steps", "aborted")})
     return {k: out[k] for k in ROW_KEYS}
 
 
@@ -203,7 +205,7 @@ def main(args) -> int:
         sources, names, quick = manifest["scenarios"], list(manifest["estimators"]), False
     else:
         paths = args.scenario or list(DEFAULT_SCENARIOS)
-        sources = [scenarios.load(p).source for p in paths]
+        sources = [overrides.apply(scenarios.load(p).source, args.set).source for p in paths]
         names, quick = args.estimators or default_estimators(), args.quick
     out = Path(args.out)
     rows = run_compare(sources, names, out, quick=quick, seed=args.seed, progress=not args.no_progress,

@@ -49,7 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments import provenance
-from experiments.sim import scenario as scenarios
+from experiments.sim import overrides, scenario as scenarios
 from experiments.studies.sweep_cells import PROBLEMS, Cell, cell_is_complete, cell_status, data_sha256, table, write_cell
 
 __all__ = ["Cell", "PROBLEMS", "SweepError", "SweepStats", "cell_is_complete", "cell_status", "data_sha256", "load_spec",
@@ -67,25 +67,8 @@ class SweepError(ValueError):
 
 
 def set_path(doc: dict, path: str, value) -> None:
-    """Set ``doc[a][b][...] = value`` for ``path = "a.b..."`` (integers index arrays of tables)."""
-    parts = path.split(".")
-    node = doc
-    for i, part in enumerate(parts[:-1]):
-        if isinstance(node, list):
-            if not part.isdigit() or int(part) >= len(node):
-                raise SweepError(f"override {path!r}: {'.'.join(parts[:i + 1])} is not an index of that array")
-            node = node[int(part)]
-        else:
-            node = node.setdefault(part, {})
-        if not isinstance(node, (dict, list)):
-            raise SweepError(f"override {path!r}: {'.'.join(parts[:i + 1])} is not a table")
-    last = parts[-1]
-    if isinstance(node, list):
-        if not last.isdigit() or int(last) >= len(node):
-            raise SweepError(f"override {path!r}: {last!r} is not an index of that array")
-        node[int(last)] = value
-    else:
-        node[last] = value
+    """Set ``doc[a][b][...] = value`` for ``path = "a.b..."`` (:func:`experiments.sim.overrides.set_path`)."""
+    overrides.set_path(doc, path, value, error=SweepError)
 
 
 def load_spec(path: Path) -> dict:
@@ -337,7 +320,10 @@ def _figures(df, params: list[str], dest: Path) -> list[Path]:
             (line,) = ax.plot(keys, np.maximum(med, 1e-16), "o-", label=name)
             ax.fill_between(keys, np.maximum(lo, 1e-16), np.maximum(hi, 1e-16), color=line.get_color(), alpha=0.15)
             ax2.plot(keys, [grp["success"].mean() for grp in groups], "o-", label=name)
-        ax.set_yscale("log")
+        if np.isfinite(df["rms_s_error_px"].to_numpy(dtype=float)).any():
+            ax.set_yscale("log")
+        else:  # every run without image loss: nothing to put on a log axis
+            ax.text(0.5, 0.5, "no image loss in these runs", transform=ax.transAxes, ha="center", fontsize=9)
         ax.set_xlabel(label)
         ax.set_ylabel("RMS ||s - s~|| in the loss [px] (median, 5-95 %)")
         ax2.set_xlabel(label)

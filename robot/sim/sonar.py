@@ -12,6 +12,11 @@ beyond ``max_range``. From the readings:
   points of the sensors within ``cluster`` of the shortest range (each at
   its cone's axis, as a real sonar reports no bearing) are fitted by a line;
   a single hit gives the normal along that sensor's axis.
+
+These raw values jump from period to period; the controller reads those of
+:func:`robot.obstacle_tracking.track_obstacle` instead, whose parameters are
+the ring's ``join``, ``switch_margin``, ``memory_steps``, ``spread`` and
+``tau_alpha`` (:meth:`SonarRing.tracker`).
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot._checks import reject_boolean_fields
+from robot.obstacle_tracking import TrackerParams
 from robot.sim.world import World, cone_range
 
 
@@ -40,8 +47,15 @@ class SonarRing:
     max_range: float = 3.0
     noise_std: float = 0.0
     cluster: float = 0.15
+    join: float = 0.3
+    switch_margin: float = 0.1
+    memory_steps: int = 10
+    spread: float = 0.05
+    tau_alpha: float = 0.3
 
     def __post_init__(self) -> None:
+        reject_boolean_fields(self)
+        self.tracker()  # checks the tracking parameters, naming the bad one
         if self.count < 3:
             raise ValueError(f"count must be >= 3 sensors, got count = {self.count!r}")
         if not 0 < self.beam_half_angle < math.pi / 2:
@@ -50,6 +64,10 @@ class SonarRing:
             raise ValueError(f"max_range must be > 0, got max_range = {self.max_range!r}")
         if self.noise_std < 0:
             raise ValueError(f"noise_std must be >= 0, got noise_std = {self.noise_std!r}")
+
+    def tracker(self) -> TrackerParams:
+        """The parameters of the obstacle tracking (:mod:`robot.obstacle_tracking`)."""
+        return TrackerParams(self.join, self.switch_margin, self.memory_steps, self.spread, self.tau_alpha)
 
     def bearings(self) -> np.ndarray:
         return 2 * np.pi * np.arange(self.count) / self.count
