@@ -426,6 +426,8 @@ def test_sonar_half_angle_in_degrees():
     assert sc.sonar.beam_half_angle == pytest.approx(math.pi / 9, rel=1e-15)
     assert build(sonar={"beam_half_angle": 0.3}).sonar.beam_half_angle == 0.3
     refused(r"^\[sonar\]: beam_half_angle must be in", sonar={"beam_half_angle_deg": 90})
+    refused(r"^\[sonar\] takes beam_half_angle_deg \(degrees\) or beam_half_angle \(radians\), not both",
+            sonar={"beam_half_angle_deg": 20, "beam_half_angle": 0.3})
 
 
 # --------------------------------------------------------------------------------------------

@@ -189,8 +189,10 @@ def _table(where: str, data) -> dict:
     return dict(data)
 
 
-def _build(cls, where: str, data: dict, renames: dict[str, str] | None = None, skip: tuple[str, ...] = ()):
-    """Instantiate the dataclass ``cls`` from a TOML table, naming any bad field."""
+def _build(cls, where: str, data: dict, renames: dict[str, str] | None = None, skip: tuple[str, ...] = (),
+           also: tuple[str, ...] = ()):
+    """Instantiate the dataclass ``cls`` from a TOML table, naming any bad field (``also``: the table's fields
+    its reader took out before, listed among the valid ones)."""
     data = _table(where, data)
     renames = renames or {}
     hints = typing.get_type_hints(cls)
@@ -199,7 +201,7 @@ def _build(cls, where: str, data: dict, renames: dict[str, str] | None = None, s
     for key, value in data.items():
         target = renames.get(key, key)
         if target not in fields:
-            valid = sorted(set(renames) | (fields - set(renames.values())))
+            valid = sorted(set(renames) | (fields - set(renames.values())) | set(also))
             raise ScenarioError(f"[{where}] has no field {key!r}; valid fields: {', '.join(valid)}")
         kwargs[target] = _coerce(f"{where}.{key}", value, hints[target])
     try:
@@ -345,8 +347,11 @@ def _world_and_sensors(data: dict) -> tuple[World, SonarRing, EncoderModel]:
     circles = tuple(_build(CircularObstacle, f"circles[{i}]", c) for i, c in enumerate(_array_of_tables(data, "circles")))
     sonar = _table("sonar", data.get("sonar", {}))
     if "beam_half_angle_deg" in sonar:
+        if "beam_half_angle" in sonar:
+            raise ScenarioError("[sonar] takes beam_half_angle_deg (degrees) or beam_half_angle (radians), not both")
         sonar["beam_half_angle"] = math.radians(_coerce("sonar.beam_half_angle_deg", sonar.pop("beam_half_angle_deg"), float))
-    return World(walls + circles), _build(SonarRing, "sonar", sonar), _build(EncoderModel, "encoders", data.get("encoders", {}))
+    ring = _build(SonarRing, "sonar", sonar, also=("beam_half_angle_deg",))
+    return World(walls + circles), ring, _build(EncoderModel, "encoders", data.get("encoders", {}))
 
 
 def _control(data: dict) -> ControlParams:
@@ -365,7 +370,8 @@ def _control(data: dict) -> ControlParams:
                     f"got {keys[0]} = {vals[0]!r}, {keys[1]} = {vals[1]!r}, {keys[2]} = {vals[2]!r}"
                 )
             env[name] = Envelopes(*vals, name=keys[0][0])
-    control = _build(ControlParams, "control", ctl, skip=("collision", "occlusion"))
+    control = _build(ControlParams, "control", ctl, skip=("collision", "occlusion"),
+                     also=("d_minus", "d0", "d_plus", "D_minus", "D0", "D_plus"))
     return dataclasses.replace(control, **env) if env else control
 
 
