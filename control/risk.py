@@ -5,7 +5,7 @@ Smooth rise: ``mu(d) = S((d_0 - d) / (d_0 - d_-))`` with the C2 "smootherstep"
 ``d <= d_-``, monotone and twice differentiable in between. The same with
 ``D_0``, ``D_-`` for ``mu_occ(d_occ)``.
 
-Hold and release (our choice; the paper defers to refs [6][7][22]):
+Hold and release (our choice; the paper defers to its refs 6, 7 and 22):
 
 - *hold*: while a risk is engaged, ``mu`` never decreases (it is the running
   maximum of the raw value), so once it reaches 1 it stays 1 (Remark 2).
