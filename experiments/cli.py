@@ -20,6 +20,8 @@ COMMANDS = {
     "sweep": "experiments.studies.sweep",
     "sensitivity": "experiments.studies.sensitivity",
     "compare": "experiments.studies.compare",
+    "export": "experiments.logs.export",
+    "replay": "experiments.logs.replay",
 }
 STUDIES = ("ts", "duration", "sources", "depth", "switching", "ablation")
 
@@ -123,6 +125,22 @@ def _sensitivity_and_study(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _logs(sub) -> None:
+    p = sub.add_parser("export", help="a run's log as a ROS 2 bag (sqlite3 or MCAP), a ROS 1 bag, CSV or Parquet")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a folder with log.npz and log.json (from `visloss run` or compare's runs/)")
+    p.add_argument("--out", required=True, help="the bag (a folder for ROS 2), .bag, .csv or .parquet file to write")
+    p.add_argument("--format", choices=["ros2", "mcap", "ros1", "csv", "parquet"], default="ros2",
+                   help="ros2 (sqlite3 storage), mcap (ROS 2, MCAP storage), ros1, csv or parquet (default ros2)")
+
+    p = sub.add_parser("replay", help="every estimator on a recorded log, through masking windows where it saw the image")
+    p.add_argument("log", metavar="LOG", help="a ROS 1 or ROS 2 bag (sqlite3 or MCAP), or a .csv/.parquet log")
+    p.add_argument("--config", default=None, help="TOML of topics, geometry and depth source (default: LOG.visloss.toml "
+                                                  "if there is one, else the defaults of `visloss export`)")
+    p.add_argument("--estimators", nargs="+", help="names to replay (default: every registered estimator)")
+    p.add_argument("--out", default=None, help="results folder (default results/replay-<log name>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="visloss", description="Visual features under total image loss (Folio & Cadenat, IROS 2008).")
     parser.add_argument("--debug", action="store_true",
@@ -136,6 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     _compare(sub)
     _sweep(sub)
     _sensitivity_and_study(sub)
+    _logs(sub)
     return parser
 
 

@@ -1,0 +1,117 @@
+"""``visloss export RUN_DIR --out FILE``: a run's log as a ROS 2 bag (sqlite3 or MCAP), a ROS 1 bag, CSV or Parquet.
+
+The messages and their field mapping are :mod:`experiments.logs.messages`'s; the stamps are the run's own
+(jittered) clock from ``EPOCH_S``. The features are the *measured* ones (noise included, where the log
+keeps them: ``s_meas``) of the points seen, the velocities the encoders' (``q_measured``: delay, drift,
+noise), the pan angle the encoder's reading (``theta_meas``) where the log has it. The configuration a
+replay needs (topics, geometry, depth source) goes in the sidecar ``FILE.visloss.toml``
+(:mod:`experiments.logs.config`), so ``visloss replay FILE`` needs no other argument.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from experiments import provenance
+from experiments.logs import config as configs, messages
+from experiments.sim import scenario as scenarios
+from experiments.sim.runlog import RunLog
+
+#: the stamp of a run's step 0, seconds since the Unix epoch (a fixed, documented origin)
+EPOCH_S = 1_700_000_000
+FORMATS = ("ros2", "mcap", "ros1", "csv", "parquet")
+
+
+def _columns(log: RunLog, px: float) -> dict[str, np.ndarray]:
+    """The log's per-step arrays as a robot would record them (see the module docstring)."""
+    n = log["z"].shape[1]
+    q = np.vstack([np.zeros(3), log["q_measured"][:-1]])  # the velocity over the period ending at step k
+    s = log.arrays.get("s_meas", log["s"]) * px
+    visible = log["visible"].astype(bool)
+    cols = {"t": log["t"], "x": log["pose"][:, 0], "y": log["pose"][:, 1], "phi": log["pose"][:, 2],
+            "theta": log.arrays.get("theta_meas", log["theta"]), "v": q[:, 0], "omega": q[:, 1], "varpi": q[:, 2]}
+    for i in range(n):
+        cols[f"X{i}_px"] = np.where(visible[:, i], s[:, 2 * i], np.nan)
+        cols[f"Y{i}_px"] = np.where(visible[:, i], s[:, 2 * i + 1], np.nan)
+        cols[f"visible{i}"] = visible[:, i].astype(int)
+        cols[f"depth{i}"] = np.where(visible[:, i], log["z"][:, i], np.nan)
+    return cols
+
+
+def _config(sc, log: RunLog, fmt: str, run_dir: Path) -> dict:
+    doc = {k: dict(v) for k, v in configs.DEFAULTS.items()}
+    g, f = sc.model_geometry()  # what the robot's model believes (calibration errors included)
+    doc["geometry"] = {"Dx": g.Dx, "Cx": g.Cx, "Cy": g.Cy, "f": f, "focal_px": sc.camera.camera.focal_px}
+    if sc.depth == "fixed":
+        doc["depth"] = {"source": "fixed", "value": float(sc.depth_guess)}
+    doc["source"] = {"run": str(run_dir), "scenario": log.scenario, "estimator": log.estimator, "seed": int(log.seed),
+                     "format": fmt}
+    return doc
+
+
+def _write_bag(out: Path, cols: dict, sc, n: int, fmt: str, joint: str, topics: dict) -> None:
+    ts = messages.typestore()
+    if fmt == "ros1":
+        from rosbags.rosbag1 import Writer
+
+        writer, serialize = Writer(out), ts.serialize_ros1
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
+        writer, serialize = Writer(out, version=9, storage_plugin=plugin), ts.serialize_cdr
+    cam = sc.camera.camera
+    with writer:
+        conns = {key: writer.add_connection(topics[key], msgtype, typestore=ts) for key, msgtype in (
+            ("odometry", "nav_msgs/msg/Odometry"), ("joint_states", "sensor_msgs/msg/JointState"),
+            ("features", "sensor_msgs/msg/PointCloud2"), ("camera_info", "sensor_msgs/msg/CameraInfo"))}
+
+        def put(key, stamp, msg):
+            writer.write(conns[key], stamp, serialize(msg, msg.__msgtype__))
+
+        for k, t in enumerate(cols["t"]):
+            stamp = EPOCH_S * 1_000_000_000 + int(round(float(t) * 1e9))
+            if k == 0:
+                put("camera_info", stamp, messages.camera_info(ts, stamp, cam.width, cam.height, cam.focal_px))
+            put("odometry", stamp, messages.odometry(ts, stamp, (cols["x"][k], cols["y"][k], cols["phi"][k]),
+                                                     cols["v"][k], cols["omega"][k]))
+            put("joint_states", stamp, messages.joint_state(ts, stamp, joint, cols["theta"][k], cols["varpi"][k]))
+            s = np.array([c for i in range(n) for c in (cols[f"X{i}_px"][k], cols[f"Y{i}_px"][k])])
+            vis = np.array([bool(cols[f"visible{i}"][k]) for i in range(n)])
+            put("features", stamp, messages.features(ts, stamp, s, vis, np.array([cols[f"depth{i}"][k] for i in range(n)])))
+
+
+def export_run(run_dir: Path, out: Path, fmt: str = "ros2") -> list[Path]:
+    """Write the run in ``run_dir`` (``log.npz`` + ``log.json``) to ``out`` and its sidecar; returns both paths."""
+    run_dir, out = Path(run_dir), Path(out)
+    if fmt not in FORMATS:
+        raise configs.LogError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if not (run_dir / "log.npz").is_file():
+        raise configs.LogError(f"{run_dir} holds no log.npz: give a folder `visloss run` or `visloss compare` wrote")
+    if out.exists():
+        raise configs.LogError(f"--out {out} exists already: give a new file name")
+    log = RunLog.load(run_dir / "log.npz")
+    sc = scenarios.from_dict(provenance.read_json(run_dir / "log.json", strict=False)["config"])  # the scenario as run
+    cols = _columns(log, sc.camera.camera.pixels_per_unit)
+    doc = _config(sc, log, fmt, run_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if fmt in ("csv", "parquet"):
+        import pandas as pd
+
+        df = pd.DataFrame(cols)
+        df.to_csv(out, index=False) if fmt == "csv" else df.to_parquet(out, index=False)
+    else:
+        _write_bag(out, cols, sc, log["z"].shape[1], fmt, doc["pan"]["joint"], doc["topics"])
+    side = configs.sidecar(out)
+    side.write_text("# visloss replay configuration, written by `visloss export` (docs: experiments/logs/config.py)\n"
+                    + configs.dumps(doc))
+    return [out, side]
+
+
+def main(args) -> int:
+    paths = export_run(Path(args.run_dir), Path(args.out), args.format)
+    print(f"wrote {paths[0]} ({args.format}) and {paths[1]}")
+    return 0
+
