@@ -54,7 +54,10 @@ def pan_tracking_velocity(Y_gc: float, Y_gc_star: float, z_gc: float, q_mb, thet
     eq. (3). Where ``|L J_varpi| < guard`` the denominator is held at
     ``guard`` with its sign; returns the rate and whether the guard acted.
     """
-    L = point_interaction_matrix(0.0, Y_gc, z_gc, f)[1]
+    if type(Y_gc) is float and type(z_gc) is float:
+        L = np.array((-f / z_gc, Y_gc / z_gc, f + Y_gc * Y_gc / f))  # row 2 of point_interaction_matrix
+    else:
+        L = point_interaction_matrix(0.0, Y_gc, z_gc, f)[1]
     J = reduced_jacobian(theta, geometry)
     J_mb, J_pan = J[:, :2], J[:, 2]
     denom = float(L @ J_pan)

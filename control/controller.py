@@ -10,7 +10,7 @@ returned, so a run can be replayed or branched.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -64,10 +64,14 @@ class ControlParams:
             raise ValueError(f"feature_gain must be in (0, 1], got feature_gain = {self.feature_gain!r}")
         if not -1.0 <= self.release_cos < 1.0:
             raise ValueError(f"release_cos must be in [-1, 1), got release_cos = {self.release_cos!r}")
+        limits = np.array([self.v_max, self.w_max, self.varpi_max])
+        limits.flags.writeable = False
+        object.__setattr__(self, "_limits", limits)  # read every period: built once (not a field)
 
     @property
     def limits(self) -> np.ndarray:
-        return np.array([self.v_max, self.w_max, self.varpi_max])
+        """``(v_max, w_max, varpi_max)``, read-only."""
+        return self._limits
 
 
 @dataclass(frozen=True)
@@ -141,7 +145,8 @@ class SwitchingController:
         s_tilde, z_tilde = estimate.psi[: 2 * n], estimate.psi[2 * n :]
         available = bool(np.all(sensors.visible))
         s_filtered = self._filter_features(state.s_filtered, sensors, s_tilde)
-        seen = replace(sensors, s=s_filtered)
+        seen = SensorInput(s_filtered, sensors.visible, sensors.depth, sensors.d_coll, sensors.alpha, sensors.d_occ,
+                           sensors.theta)  # sensors with the filtered features (dataclasses.replace is slower)
         held_occ = self._occlusion_risk(state.mu_occ, sensors, available, dt)
         m_occ = held_occ.value
         q_vs = self._visual_servoing(s_tilde, seen, available, m_occ)
@@ -152,8 +157,7 @@ class SwitchingController:
         if not held_coll.engaged and held_coll.value == 0.0:
             sense = 0  # the avoidance is over: the next one chooses its sense afresh
         out = self._blend(q_vs, q_coll, held_coll.value, m_occ, guarded)
-        return out, replace(state, estimate=estimate, mu_coll=held_coll, mu_occ=held_occ, sense=sense,
-                            s_filtered=s_filtered)
+        return out, ControllerState(estimate=estimate, mu_coll=held_coll, mu_occ=held_occ, sense=sense, s_filtered=s_filtered)
 
     def _filter_features(self, prior: np.ndarray | None, sensors: SensorInput, s_tilde: np.ndarray) -> np.ndarray:
         """Measured features for eqs. (8) and (11): eq. (5)'s prediction corrected by the measurement.
@@ -265,7 +269,8 @@ class SwitchingController:
         n2 = self.s_star.size
         s_filtered = (None if state.s_filtered is None else
                       state.s_filtered + (estimate.psi[:n2] - state.estimate.psi[:n2]))
-        return replace(state, estimate=estimate, s_filtered=s_filtered)
+        return ControllerState(estimate=estimate, mu_coll=state.mu_coll, mu_occ=state.mu_occ, sense=state.sense,
+                               s_filtered=s_filtered)
 
     @staticmethod
     def _choose_sense(alpha: float, theta: float) -> int:

@@ -157,15 +157,20 @@ def screen_single_sample(psi, qdot, theta, dt):
     n3 = len(lst)
     if n3 == 0 or n3 % 3:
         return None
-    if isinstance(theta, _BOOLS) or isinstance(dt, _BOOLS) or (type(qdot) is not np.ndarray and any(isinstance(x, _BOOLS) for x in qdot)):
-        return None  # the full check names the boolean
-    try:
-        q = qdot.tolist() if type(qdot) is np.ndarray else [float(x) for x in qdot]
-        theta, dt = float(theta), float(dt)
-    except (TypeError, ValueError):
-        return None
-    if len(q) != 3 or type(q[0]) is not float:
-        return None
+    if type(qdot) is np.ndarray and type(theta) is float and type(dt) is float:
+        q = qdot.tolist()  # the closed loop's case: no conversion to try
+        if len(q) != 3 or type(q[0]) is not float:
+            return None
+    else:
+        if isinstance(theta, _BOOLS) or isinstance(dt, _BOOLS) or (type(qdot) is not np.ndarray and any(isinstance(x, _BOOLS) for x in qdot)):
+            return None  # the full check names the boolean
+        try:
+            q = qdot.tolist() if type(qdot) is np.ndarray else [float(x) for x in qdot]
+            theta, dt = float(theta), float(dt)
+        except (TypeError, ValueError):
+            return None
+        if len(q) != 3 or type(q[0]) is not float:
+            return None
     # NaN and inf survive a sum; an overflow to inf only sends us to the full check.
     if not (math.isfinite(sum(lst) + sum(q) + theta + dt) and dt > 0 and min(lst[2 * n3 // 3 :]) > 0):
         return None

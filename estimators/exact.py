@@ -210,18 +210,15 @@ def exact_flow_single(psi: list, qdot, theta: float, dt: float, Dx, Cx, Cy, f) -
     k2 = abs(A) * dt / f
     k0 = (abs(v) + abs(w) * abs(Dx) + abs(A) * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)) * dt
     saf, sa_f, fby = sa * f, sa / f, f * by
-    X1s, Y1s, z1s = [], [], []
-    for X, Y, z in zip(psi[0 : 2 * n : 2], psi[1 : 2 * n : 2], psi[2 * n :]):
+    out = psi[:]  # written in place, point by point (measured faster than slices or comprehensions)
+    for i in range(n):
+        X, Y, z = psi[2 * i], psi[2 * i + 1], psi[2 * n + i]
         z1 = z * (ca + sa_f * Y) + bz
         if z1 <= k0 + z * (k1 + k2 * abs(Y)) or z1 <= 0.0:
             return None
-        X1s.append(X * z / z1)
-        Y1s.append((z * (ca * Y - saf) + fby) / z1)
-        z1s.append(z1)
-    out = psi[:]
-    out[0 : 2 * n : 2] = X1s
-    out[1 : 2 * n : 2] = Y1s
-    out[2 * n :] = z1s
+        out[2 * i] = X * z / z1
+        out[2 * i + 1] = (z * (ca * Y - saf) + fby) / z1
+        out[2 * n + i] = z1
     return out if math.isfinite(sum(out)) else None  # an overflow: the array path reports it
 
 

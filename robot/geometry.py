@@ -15,6 +15,7 @@ is checked in the tests by differentiating the camera pose numerically.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,6 +55,11 @@ def reduced_jacobian(theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> np.
 
     Rows give ``(V_yC, V_zC, Omega_xC)``, columns multiply ``(v, omega, varpi)``.
     """
+    if type(theta) is float and math.isfinite(theta):
+        # One angle, the controller's case: the same entries from floats (math's sin and cos are numpy's).
+        c, s = math.cos(theta), math.sin(theta)
+        Dx, Cx, Cy = geometry.Dx, geometry.Cx, geometry.Cy
+        return np.array(((-s, Dx * c + Cx, Cx), (c, Dx * s - Cy, -Cy), (0.0, -1.0, -1.0)))
     theta = require_finite("theta", theta)
     c, s = np.cos(theta), np.sin(theta)
     one = np.ones_like(theta)
@@ -92,9 +98,13 @@ def reduced_jacobian_inverse(theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY
     """
     if geometry.Dx == 0.0:
         raise ValueError("Dx must be nonzero for J_r to be invertible (det J_r = Dx), got Dx = 0.0")
+    Dx, Cx, Cy = geometry.Dx, geometry.Cx, geometry.Cy
+    if type(theta) is float and math.isfinite(theta):
+        c, s = math.cos(theta), math.sin(theta)  # one angle: the entries below from floats
+        return np.array(((-Dx * s, Dx * c, -Dx * (Cy * c + Cx * s)), (c, s, Cx * c - Cy * s),
+                         (-c, -s, -Dx + Cy * s - Cx * c))) / Dx
     theta = require_finite("theta", theta)
     c, s = np.cos(theta), np.sin(theta)
-    Dx, Cx, Cy = geometry.Dx, geometry.Cx, geometry.Cy
     # adj(J_r) / det(J_r), cofactors worked out by hand; J_r @ inverse = I is tested.
     inv = np.empty(np.shape(theta) + (3, 3))
     inv[..., 0, 0] = -Dx * s

@@ -14,6 +14,8 @@ with ``sinc(u) = sin(u) / u``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from robot._checks import require_finite
@@ -41,8 +43,32 @@ def unicycle_arc(pose, v, omega, tau) -> np.ndarray:
 
 def move(pose, theta, qdot, tau) -> tuple[np.ndarray, np.ndarray]:
     """Robot pose and pan angle after ``tau`` with held ``qdot = (v, omega, varpi)``."""
+    one = _move_one(pose, theta, qdot, tau)
+    if one is not None:
+        return one
     qdot = require_finite("qdot", qdot)
     if qdot.shape[-1] != 3:
         raise ValueError(f"qdot must have shape (..., 3) = (v, omega, varpi), got shape {qdot.shape}")
     new_pose = unicycle_arc(pose, qdot[..., 0], qdot[..., 1], tau)
     return new_pose, np.asarray(theta, dtype=float) + qdot[..., 2] * np.asarray(tau, dtype=float)
+
+
+_EPS = float(np.finfo(float).eps)
+
+
+def _move_one(pose, theta, qdot, tau):
+    """:func:`move` of one finite pose (the simulator's case) on Python floats, the same operations
+    (``sinc`` as numpy's: ``y = pi (u / pi)``, ``eps`` for 0); ``None`` for anything else."""
+    if not (type(pose) is np.ndarray and pose.shape == (3,) and pose.dtype == np.float64 and type(qdot) is np.ndarray
+            and qdot.shape == (3,) and qdot.dtype == np.float64 and type(theta) is float and type(tau) is float):
+        return None
+    (x, y, phi), (v, omega, varpi) = pose.tolist(), qdot.tolist()
+    if not math.isfinite(x + y + phi + v + omega + varpi + theta + tau):
+        return None  # the checked path names the bad entry
+    half = 0.5 * omega * tau
+    u = math.pi * (half / math.pi)
+    u = u if u != 0.0 else _EPS
+    chord = v * tau * (math.sin(u) / u)
+    mid = phi + half
+    new_pose = np.array((x + chord * math.cos(mid), y + chord * math.sin(mid), phi + omega * tau))
+    return new_pose, np.float64(theta + varpi * tau)

@@ -13,6 +13,7 @@ truth for propagation that never uses eq. (4): see :func:`geometric_flow`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +54,16 @@ class Landmark:
 
 def camera_frame(pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY):
     """Camera centre ``(..., 3)`` and the horizontal axes ``z_C``, ``y_C`` ``(..., 2)`` in the world."""
+    if type(pose) is np.ndarray and pose.shape == (3,) and pose.dtype == np.float64 and type(theta) is float:
+        # One pose, the closed loop's case: the same operations on floats (math's sin and cos are numpy's).
+        x, y, phi = pose.tolist()
+        if math.isfinite(x + y + phi + theta):
+            pan = phi + theta
+            cp, sp = math.cos(pan), math.sin(pan)
+            centre = np.array((x + geometry.Dx * math.cos(phi) + geometry.Cx * cp - geometry.Cy * sp,
+                               y + geometry.Dx * math.sin(phi) + geometry.Cx * sp + geometry.Cy * cp,
+                               geometry.camera_height))
+            return centre, np.array((cp, sp)), np.array((-sp, cp))
     pose = require_finite("pose", pose)
     if pose.shape[-1] != 3:
         raise ValueError(f"pose must have shape (..., 3) = (x, y, heading), got shape {pose.shape}")
@@ -73,8 +84,12 @@ def camera_frame(pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY):
 
 def camera_coordinates(points, pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> np.ndarray:
     """World points ``(n, 3)`` (or one set per pose, ``(..., n, 3)``) in the camera frame, as ``(x_c, y_c, z_c)``."""
-    points = require_finite("points", points)
-    centre, z_c, y_c = camera_frame(pose, theta, geometry)
+    return frame_coordinates(require_finite("points", points), camera_frame(pose, theta, geometry))
+
+
+def frame_coordinates(points: np.ndarray, frame) -> np.ndarray:
+    """:func:`camera_coordinates` of checked float ``points`` from a :func:`camera_frame` already computed."""
+    centre, z_c, y_c = frame
     d = points - centre[..., None, :]
     x_cam = -d[..., 2]
     y_cam = np.einsum("...nk,...k->...n", d[..., :2], y_c)

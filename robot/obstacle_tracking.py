@@ -102,16 +102,17 @@ def echo_groups(ranges: np.ndarray, bearings: np.ndarray, radius: float, join: f
     ranges, bearings = np.asarray(ranges, dtype=float), np.asarray(bearings, dtype=float)
     if ranges.shape != bearings.shape or ranges.ndim != 1:
         raise ValueError(f"ranges and bearings must be 1-D of one size, got shapes {ranges.shape}, {bearings.shape}")
-    pts = hit_points(ranges, bearings, radius)
     n = ranges.size
-    finite = np.isfinite(ranges)
-    if not finite.any():
+    finite = np.isfinite(ranges).tolist()
+    if not any(finite):
         return []
+    # as Python floats: the per-sensor tests below are scalar work, slow on numpy scalars
+    pts, r = hit_points(ranges, bearings, radius).tolist(), ranges.tolist()
     # Neighbouring axes diverge: on one surface seen obliquely, hits at range r lie up to about
     # r tan(spacing) apart, so the join distance grows with the range.
     spread = math.tan(2.0 * math.pi / n)
     linked = [bool(finite[i] and finite[(i + 1) % n]
-                   and math.dist(pts[i], pts[(i + 1) % n]) <= join + spread * max(ranges[i], ranges[(i + 1) % n]))
+                   and math.dist(pts[i], pts[(i + 1) % n]) <= join + spread * max(r[i], r[(i + 1) % n]))
               for i in range(n)]
     if all(linked):
         return [np.arange(n)]

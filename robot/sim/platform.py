@@ -7,6 +7,7 @@ platform applies them within its limits and moves exactly
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +35,16 @@ class PlatformLimits:
     def apply(self, command, previous, dt: float) -> np.ndarray:
         """The velocity the platform achieves over the period: rate- then magnitude-limited."""
         command, previous = np.asarray(command, dtype=float), np.asarray(previous, dtype=float)
+        if command.shape == previous.shape == (3,) and type(dt) is float:
+            # one command (the closed loop's): np.clip's min and max on floats, which round nothing
+            out = []
+            for c, p, a, vmax in zip(command.tolist(), previous.tolist(), (self.a_v, self.a_w, self.a_varpi),
+                                     (self.v_max, self.w_max, self.varpi_max)):
+                step = a * dt
+                q = p + min(max(c - p, -step), step)
+                out.append(min(max(q, -vmax), vmax))
+            if math.isfinite(sum(out)):
+                return np.array(out)
         step = np.array([self.a_v, self.a_w, self.a_varpi]) * dt
         q = previous + np.clip(command - previous, -step, step)
         vmax = np.array([self.v_max, self.w_max, self.varpi_max])

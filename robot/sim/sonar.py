@@ -21,21 +21,32 @@ the ring's ``join``, ``switch_margin``, ``memory_steps``, ``spread`` and
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from robot._checks import reject_boolean_fields
 from robot.obstacle_tracking import TrackerParams
-from robot.sim.world import World, cone_range
+from robot.sim.world import World, cone_ranges
 
 
 @dataclass(frozen=True)
 class SonarReading:
+    """The ranges and the shortest; ``alpha`` (radians wrt ``x_M``, nan when nothing is in range) is fitted
+    when first read: the closed loop reads the tracked obstacle's instead (:mod:`robot.obstacle_tracking`)."""
+
     ranges: np.ndarray
     d_coll: float
-    alpha: float  # radians, wrt x_M; nan when nothing is in range
+    ring: "SonarRing" = field(repr=False, compare=False, default=None)
+    robot_radius: float = field(repr=False, compare=False, default=0.0)
+
+    @functools.cached_property
+    def alpha(self) -> float:
+        if not math.isfinite(self.d_coll):
+            return math.nan
+        return self.ring._alpha(self.ranges, self.d_coll, self.robot_radius)
 
 
 @dataclass(frozen=True)
@@ -70,27 +81,21 @@ class SonarRing:
         return TrackerParams(self.join, self.switch_margin, self.memory_steps, self.spread, self.tau_alpha)
 
     def bearings(self) -> np.ndarray:
-        return 2 * np.pi * np.arange(self.count) / self.count
+        """The sensors' bearings from the heading, ``2 pi k / count`` (read-only: computed once per ring)."""
+        return _bearings(self.count)
 
     def read(self, world: World, pose, robot_radius: float, rng: np.random.Generator | None = None) -> SonarReading:
         x, y, phi = (float(c) for c in pose)
         axes = phi + self.bearings()  # (count,)
         origins = np.array([x, y]) + robot_radius * np.column_stack([np.cos(axes), np.sin(axes)])
-        ranges = np.full(self.count, np.inf)
-        for ob in world.obstacles:
-            # No echo from an obstacle wholly beyond the range: skip the cone geometry.
-            q = ob.closest_point(np.array([x, y]))
-            if math.dist(q, (x, y)) - robot_radius > self.max_range:
-                continue
-            ranges = np.minimum(ranges, cone_range(ob, origins, axes, self.beam_half_angle))
+        # No echo from an obstacle wholly beyond the range: skip the cone geometry.
+        near = tuple(ob for ob in world.obstacles if math.dist(ob.floor_point(x, y), (x, y)) - robot_radius <= self.max_range)
+        ranges = cone_ranges(near, origins, axes, self.beam_half_angle) if near else np.full(self.count, np.inf)
         ranges[ranges > self.max_range] = np.inf
         if self.noise_std > 0 and rng is not None:
             finite = np.isfinite(ranges)
             ranges[finite] = np.maximum(ranges[finite] + rng.normal(0.0, self.noise_std, finite.sum()), 0.0)
-        d_coll = float(ranges.min())
-        if not np.isfinite(d_coll):
-            return SonarReading(ranges, math.inf, math.nan)
-        return SonarReading(ranges, d_coll, self._alpha(ranges, d_coll, robot_radius))
+        return SonarReading(ranges, float(ranges.min()), self, robot_radius)
 
     def _alpha(self, ranges: np.ndarray, d_coll: float, robot_radius: float) -> float:
         """Tangent orientation (robot frame) of the nearest obstacle from the clustered hit points."""
@@ -107,3 +112,10 @@ class SonarRing:
         else:
             normal = -np.array([math.cos(b[0]), math.sin(b[0])])
         return float(math.atan2(normal[1], normal[0]) - math.pi / 2)
+
+
+@functools.lru_cache(maxsize=16)
+def _bearings(count: int) -> np.ndarray:
+    out = 2 * np.pi * np.arange(count) / count
+    out.flags.writeable = False
+    return out

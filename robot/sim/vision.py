@@ -25,8 +25,8 @@ from robot._checks import reject_boolean_fields
 
 from robot.camera import PinholeCamera
 from robot.geometry import RobotGeometry
-from robot.landmark import Landmark, camera_coordinates, camera_frame
-from robot.sim.world import CircularObstacle, Wall, World, segment_blocked
+from robot.landmark import Landmark, camera_frame, frame_coordinates
+from robot.sim.world import CircularObstacle, Wall, World, segments_blocked
 
 
 @dataclass(frozen=True)
@@ -77,30 +77,41 @@ class CameraSensor:
                 step: int, rng: np.random.Generator, hidden: bool = False) -> Observation:
         """What the camera delivers at ``step``; ``hidden`` hides the whole landmark (e.g. a hand over it)."""
         f = self.camera.f
-        cam = camera_coordinates(landmark.points, pose, theta, geometry)  # pose checked and made float there
+        frame = camera_frame(pose, theta, geometry)  # pose checked and made float there
+        cam = frame_coordinates(landmark.points, frame)  # the landmark's points are checked at construction
         z = cam[:, 2]
-        s_true = np.full(2 * landmark.n, np.nan)  # no projection for a point at or behind the camera
         front = z > 0
-        s_true[0::2][front], s_true[1::2][front] = f * cam[front, 0] / z[front], f * cam[front, 1] / z[front]
+        if front.all():
+            s_true = np.empty(2 * landmark.n)
+            s_true[0::2], s_true[1::2] = f * cam[:, 0] / z, f * cam[:, 1] / z
+        else:
+            s_true = np.full(2 * landmark.n, np.nan)  # no projection for a point at or behind the camera
+            s_true[0::2][front], s_true[1::2][front] = f * cam[front, 0] / z[front], f * cam[front, 1] / z[front]
         failure = any(fl.covers(step) for fl in self.failures)
-        hidden = bool(hidden)
-        frame = camera_frame(pose, theta, geometry)
-        visible = front & self.camera.in_image(np.nan_to_num(s_true))  # nan only where not in front
-        for ob in world.obstacles:
-            visible &= ~segment_blocked(ob, frame[0], landmark.points)
+        # in the image: a nan (a point not in front) compares False, as front does
+        col, row = self._pixels(s_true)
+        visible = front & (col >= 0) & (col <= self.camera.width) & (row >= 0) & (row <= self.camera.height)
+        if world.obstacles:
+            visible &= ~segments_blocked(world.obstacles, frame[0], landmark.points)
         if failure or hidden:
             visible[:] = False
         s = s_true.copy()
         if self.feature_noise_px > 0:
             s += rng.normal(0.0, self.feature_noise_px / self.camera.pixels_per_unit, s.shape)
         d_occ = self.occlusion_distance(world, landmark, frame, geometry, s_true, visible, z)
-        return Observation(s_true, np.where(z > 0, z, np.nan), s, visible, d_occ, failure)
+        return Observation(s_true, np.where(front, z, np.nan), s, visible, d_occ, failure)
+
+    def _pixels(self, s_true: np.ndarray):
+        """Columns and rows of ``s_true`` as :meth:`robot.camera.PinholeCamera.to_pixels` computes them."""
+        k, cam = self.camera.pixels_per_unit, self.camera
+        with np.errstate(invalid="ignore"):
+            return 0.5 * cam.width - k * s_true[1::2], 0.5 * cam.height + k * s_true[0::2]
 
     def occlusion_distance(self, world, landmark, frame, geometry, s_true, visible, z) -> float:
         """``d_occ`` in pixels (module docstring); 0 if no feature is visible."""
         if not visible.any():
             return 0.0
-        cols = self.camera.to_pixels(np.nan_to_num(s_true))[:, 0][visible]  # nan only where not visible
+        cols = self._pixels(s_true)[0][visible]
         lo, hi = float(cols.min()), float(cols.max())
         lowest = min(geometry.camera_height, float(landmark.points[:, 2].min()))
         depth = float(np.mean(z[z > 0]))  # a visible feature is in front: z > 0 somewhere

@@ -3,16 +3,32 @@
 Distances are between the robot's *surface* (a disc of radius ``radius``
 around M) and an obstacle's footprint, which is what the ultrasonic ring
 measures and what the envelopes ``d- < d0 < d+`` of Sec. III-A refer to.
+
+Speed without changing a digit: the sonar ring and the camera query every
+obstacle every period, so the queries are batched over (obstacle, sensor)
+pairs, one numpy call per operation for all walls or all circles, and what
+never changes (end points, ``|ab|^2``, ``radius^2``) is computed once per
+obstacle. Every batched operation is the elementwise operation the
+one-obstacle methods perform, in the same order, so the results are the same
+to the last bit; the products that numpy hands to BLAS (``@``, whose rounding
+plain arithmetic cannot reproduce) stay ``@`` on the same shapes.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from robot._checks import reject_boolean_fields, require_finite
+
+
+def _frozen(*values) -> np.ndarray:
+    arr = np.array(values, dtype=float)
+    arr.flags.writeable = False
+    return arr
 
 
 @dataclass(frozen=True)
@@ -34,32 +50,115 @@ class Wall:
             raise ValueError(f"height must be > 0, got height = {self.height!r}")
         object.__setattr__(self, "start", tuple(map(float, a)))
         object.__setattr__(self, "end", tuple(map(float, b)))
+        # constants of every query (not fields: equality, repr and replace see only the above)
+        a, b = _frozen(*self.start), _frozen(*self.end)
+        object.__setattr__(self, "_a", a)
+        object.__setattr__(self, "_ab", _frozen(*(b - a)))
+        object.__setattr__(self, "_ab2", self._ab @ self._ab)
 
     def closest_point(self, p: np.ndarray) -> np.ndarray:
         """Point of the segment nearest to ``p`` (``(..., 2)``)."""
-        a, b = np.array(self.start), np.array(self.end)
-        ab = b - a
-        t = np.clip(((p - a) @ ab) / (ab @ ab), 0.0, 1.0)
+        a, ab = self._a, self._ab
+        t = np.clip(((p - a) @ ab) / self._ab2, 0.0, 1.0)
         return a + t[..., None] * ab
+
+    def floor_point(self, x: float, y: float) -> tuple[float, float]:
+        """:meth:`closest_point` of one point, in float arithmetic but for the dot product (numpy's, whose
+        rounding plain arithmetic does not reproduce)."""
+        (a0, a1), (e0, e1) = self.start, self._ab.tolist()
+        t = min(max(float((np.array((x, y)) - self._a) @ self._ab) / self._ab2, 0.0), 1.0)
+        return a0 + t * e0, a1 + t * e1
 
     def ray_hit(self, origin, direction):
         """Distance along unit rays ``origin + r direction`` (``(..., 2)``) to the segment, ``inf`` if missed."""
         origin, direction = np.asarray(origin, dtype=float), np.asarray(direction, dtype=float)
-        a, b = np.array(self.start), np.array(self.end)
-        e = b - a
-        denom = direction[..., 1] * e[0] - direction[..., 0] * e[1]
-        d = a - origin
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = (d[..., 1] * e[0] - d[..., 0] * e[1]) / denom
-            u = (direction[..., 0] * d[..., 1] - direction[..., 1] * d[..., 0]) / denom
-        hit = (np.abs(denom) > 1e-15) & (r >= 0) & (u >= 0) & (u <= 1)
-        out = np.where(hit, r, np.inf)
+        out = _wall_hits(origin[..., 0], origin[..., 1], direction[..., 0], direction[..., 1], *self.start, *self._ab)
         return float(out) if out.ndim == 0 else out
+
+
+def _wall_hits(o0, o1, u0, u1, a0, a1, e0, e1):
+    """:meth:`Wall.ray_hit` on components, broadcast over rays and walls (``e = b - a``)."""
+    denom = u1 * e0 - u0 * e1
+    d0, d1 = a0 - o0, a1 - o1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = (d1 * e0 - d0 * e1) / denom
+        u = (u0 * d1 - u1 * d0) / denom
+    hit = (np.abs(denom) > 1e-15) & (r >= 0) & (u >= 0) & (u <= 1)
+    return np.where(hit, r, np.inf)
+
+
+def _circle_hits(o0, o1, u0, u1, c0, c1, r2):
+    """:meth:`CircularObstacle.ray_hit` on components, broadcast over rays and circles (``r2 = radius**2``)."""
+    m0, m1 = o0 - c0, o1 - c1
+    b = m0 * u0 + m1 * u1
+    disc = b * b - ((m0 * m0 + m1 * m1) - r2)
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    near, far = -b - sq, -b + sq
+    r = np.where(near >= 0, near, np.where(far >= 0, far, np.inf))
+    return np.where(disc >= 0, r, np.inf)
+
+
+def _circle_closest(p0, p1, c0, c1, radius):
+    """:meth:`CircularObstacle.closest_point` on components, broadcast over points and circles."""
+    d0, d1 = p0 - c0, p1 - c1
+    norm = np.sqrt(d0 * d0 + d1 * d1)
+    norm = np.where(norm > 0, norm, 1.0)
+    return c0 + radius * d0 / norm, c1 + radius * d1 / norm
 
 
 def _in_cone(vec, axis, half_angle):
     ang = np.arctan2(vec[..., 1], vec[..., 0]) - axis
     return np.abs((ang + np.pi) % (2 * np.pi) - np.pi) <= half_angle
+
+
+@dataclass(frozen=True)
+class _Pack:
+    """The constants of a set of obstacles, walls and circles apart, as ``(count, 1, 1)`` arrays."""
+
+    walls: tuple
+    circles: tuple
+    wall_a: tuple  # (a0, a1, e0, e1), e = end - start
+    circle_c: tuple  # (c0, c1, radius, radius**2)
+    heights: np.ndarray  # walls then circles
+
+
+@functools.lru_cache(maxsize=256)
+def _pack(obstacles: tuple) -> _Pack:
+    walls = tuple(ob for ob in obstacles if isinstance(ob, Wall))
+    circles = tuple(ob for ob in obstacles if isinstance(ob, CircularObstacle))
+
+    def col(values):
+        return np.array(values, dtype=float).reshape(-1, 1, 1)
+
+    wall_a = tuple(col([w.start[i] for w in walls]) for i in (0, 1)) + tuple(col([w._ab[i] for w in walls]) for i in (0, 1))
+    circle_c = tuple(col([c.center[i] for c in circles]) for i in (0, 1))
+    circle_c += (col([c.radius for c in circles]), col([c.radius**2 for c in circles]))
+    return _Pack(walls, circles, wall_a, circle_c, col([ob.height for ob in walls + circles]))
+
+
+def cone_ranges(obstacles, origin, axis, half_angle) -> np.ndarray:
+    """The minimum of :func:`cone_range` over ``obstacles``, batched over (obstacle, sensor) pairs."""
+    origin = np.asarray(origin, dtype=float)
+    axis = np.asarray(axis, dtype=float)
+    pack = _pack(tuple(obstacles))
+    edges = axis[None, :] + np.array([-half_angle, half_angle])[:, None]  # (2, k)
+    u0, u1 = np.cos(edges), np.sin(edges)
+    o0, o1 = origin[..., 0], origin[..., 1]
+    a0, a1, e0, e1 = pack.wall_a
+    c0, c1, radius, r2 = pack.circle_c
+    hits = np.minimum(_wall_hits(o0, o1, u0, u1, a0, a1, e0, e1).min(axis=(0, 1), initial=np.inf),
+                      _circle_hits(o0, o1, u0, u1, c0, c1, r2).min(axis=(0, 1), initial=np.inf))
+    # Candidates for the nearest point inside each cone: each footprint's nearest point, a wall's ends.
+    k = origin.shape[0]
+    cand = np.empty((3 * len(pack.walls) + c0.shape[0], k, 2))
+    for i, wall in enumerate(pack.walls):
+        cand[3 * i] = wall.closest_point(origin)
+        cand[3 * i + 1], cand[3 * i + 2] = wall.start, wall.end
+    q0, q1 = _circle_closest(o0, o1, c0[:, :, 0], c1[:, :, 0], radius[:, :, 0])
+    cand[3 * len(pack.walls):, :, 0], cand[3 * len(pack.walls):, :, 1] = q0, q1
+    vec = cand - origin  # (c, k, 2)
+    dist = np.where(_in_cone(vec, axis, half_angle), np.hypot(vec[..., 0], vec[..., 1]), np.inf).min(axis=0, initial=np.inf)
+    return np.minimum(hits, dist)
 
 
 def cone_range(obstacle, origin, axis, half_angle):
@@ -70,16 +169,7 @@ def cone_range(obstacle, origin, axis, half_angle):
     for a wall, its end points; its nearest point is one of those or the
     footprint's nearest point overall, whichever lies in the cone.
     """
-    origin = np.asarray(origin, dtype=float)
-    axis = np.asarray(axis, dtype=float)
-    edges = axis[None, :] + np.array([-half_angle, half_angle])[:, None]  # (2, k)
-    hits = obstacle.ray_hit(origin, np.stack([np.cos(edges), np.sin(edges)], axis=-1)).min(axis=0)
-    candidates = [obstacle.closest_point(origin)]
-    if isinstance(obstacle, Wall):
-        candidates += [np.broadcast_to(np.array(obstacle.start), origin.shape), np.broadcast_to(np.array(obstacle.end), origin.shape)]
-    vec = np.stack(candidates) - origin  # (c, k, 2)
-    dist = np.where(_in_cone(vec, axis, half_angle), np.hypot(vec[..., 0], vec[..., 1]), np.inf).min(axis=0)
-    return np.minimum(hits, dist)
+    return cone_ranges((obstacle,), origin, axis, half_angle)
 
 
 @dataclass(frozen=True)
@@ -102,21 +192,23 @@ class CircularObstacle:
         object.__setattr__(self, "center", tuple(map(float, c)))
 
     def closest_point(self, p: np.ndarray) -> np.ndarray:
-        c = np.array(self.center)
-        d = p - c
-        norm = np.linalg.norm(d, axis=-1, keepdims=True)
-        return c + self.radius * d / np.where(norm > 0, norm, 1.0)
+        p = np.asarray(p, dtype=float)
+        q0, q1 = _circle_closest(p[..., 0], p[..., 1], *self.center, self.radius)
+        return np.stack([q0, q1], axis=-1)
+
+    def floor_point(self, x: float, y: float) -> tuple[float, float]:
+        """:meth:`closest_point` of one point, in float arithmetic (the same operations)."""
+        (c0, c1), r = self.center, self.radius
+        d0, d1 = x - c0, y - c1
+        norm = math.sqrt(d0 * d0 + d1 * d1)
+        norm = norm if norm > 0 else 1.0
+        return c0 + r * d0 / norm, c1 + r * d1 / norm
 
     def ray_hit(self, origin, direction):
         """Distance along unit rays ``origin + r direction`` (``(..., 2)``) to the circle, ``inf`` if missed."""
         origin, direction = np.asarray(origin, dtype=float), np.asarray(direction, dtype=float)
-        m = origin - np.array(self.center)
-        b = np.sum(m * direction, axis=-1)
-        disc = b * b - (np.sum(m * m, axis=-1) - self.radius**2)
-        sq = np.sqrt(np.maximum(disc, 0.0))
-        near, far = -b - sq, -b + sq
-        r = np.where(near >= 0, near, np.where(far >= 0, far, np.inf))
-        out = np.where(disc >= 0, r, np.inf)
+        out = _circle_hits(origin[..., 0], origin[..., 1], direction[..., 0], direction[..., 1], *self.center,
+                           self.radius**2)
         return float(out) if out.ndim == 0 else out
 
 
@@ -130,26 +222,45 @@ def segment_blocked(obstacle: Obstacle, a3, b3) -> np.ndarray:
     where its floor projection crosses the footprint at a height at or below
     the obstacle's top.
     """
+    return segments_blocked((obstacle,), a3, b3)
+
+
+def segments_blocked(obstacles, a3, b3) -> np.ndarray:
+    """Does any of ``obstacles`` block the segments of :func:`segment_blocked`? Batched over obstacles:
+    the segments' directions, lengths and slopes are shared; each obstacle adds its crossing interval."""
     a3, b3 = np.asarray(a3, dtype=float), np.asarray(b3, dtype=float)
+    pack = _pack(tuple(obstacles))
     a = a3[:2]
     d = b3[..., :2] - a
     length = np.hypot(d[..., 0], d[..., 1])
     u = d / np.where(length > 0, length, 1.0)[..., None]
-    if isinstance(obstacle, Wall):
-        r = np.asarray(obstacle.ray_hit(a, u))
-        r0 = r1 = np.where(r <= length, r, np.nan)
-    else:
-        m = a - np.array(obstacle.center)
-        bb = u @ m
-        disc = bb * bb - (m @ m - obstacle.radius**2)
+    flat, lf = u.reshape(-1, 2), length.reshape(-1)
+    slope = (b3[..., 2] - a3[2]) / np.where(length > 0, length, 1.0)
+    slope = slope.reshape(-1)
+    blocked = np.zeros(lf.shape, dtype=bool)
+    if pack.walls:
+        a0, a1, e0, e1 = (x[:, :, 0] for x in pack.wall_a)  # (walls, 1)
+        r = _wall_hits(a[0], a[1], flat[:, 0], flat[:, 1], a0, a1, e0, e1)
+        r = np.where(r <= lf, r, np.nan)
+        blocked |= _below_top(a3[2], slope, r, r, pack.heights[: len(pack.walls), :, 0])
+    if pack.circles:
+        # the part of the segment inside each disc is [r0, r1]; its lowest end decides
+        m = [a - np.array(c.center) for c in pack.circles]
+        bb = np.array([flat @ mi for mi in m])  # BLAS products, on the shapes they always had
+        mm = np.array([mi @ mi for mi in m])[:, None]
+        disc = bb * bb - (mm - pack.circle_c[3][:, :, 0])
         sq = np.sqrt(np.maximum(disc, 0.0))
-        # the part of the segment inside the disc is [r0, r1]; its lowest end decides
-        r0, r1 = np.maximum(-bb - sq, 0.0), np.minimum(-bb + sq, length)
+        r0, r1 = np.maximum(-bb - sq, 0.0), np.minimum(-bb + sq, lf)
         inside = (disc >= 0) & (r0 <= r1)
         r0, r1 = np.where(inside, r0, np.nan), np.where(inside, r1, np.nan)
-    slope = (b3[..., 2] - a3[2]) / np.where(length > 0, length, 1.0)
-    h = np.fmin(a3[2] + slope * r0, a3[2] + slope * r1)
-    return (length > 0) & (h <= obstacle.height)
+        blocked |= _below_top(a3[2], slope, r0, r1, pack.heights[len(pack.walls):, :, 0])
+    return (length > 0) & blocked.reshape(length.shape)
+
+
+def _below_top(height0, slope, r0, r1, tops):
+    """Does the segment cross any footprint (over ``[r0, r1]``, nan: not at all) at or below its top?"""
+    h = np.fmin(height0 + slope * r0, height0 + slope * r1)
+    return (h <= tops).any(axis=0)
 
 
 @dataclass(frozen=True)
@@ -160,15 +271,18 @@ class World:
 
     def nearest(self, p) -> tuple[float, np.ndarray, int]:
         """Distance from floor point ``p`` to the nearest obstacle footprint, that point, and its index."""
-        p = np.asarray(p, dtype=float)
-        best = (math.inf, np.full(2, np.nan), -1)
+        x, y = (float(c) for c in np.asarray(p, dtype=float))
+        points = [ob.floor_point(x, y) for ob in self.obstacles]
+        gaps = [(x - ob.center[0], y - ob.center[1]) for ob in self.obstacles if isinstance(ob, CircularObstacle)]
+        # numpy's hypot (not math.hypot, which rounds differently), in one call for every obstacle
+        dist = np.hypot(*np.array([(x - q0, y - q1) for q0, q1 in points] + gaps).reshape(-1, 2).T).tolist()
+        best, j = (math.inf, np.full(2, np.nan), -1), len(points)
         for i, ob in enumerate(self.obstacles):
-            q = ob.closest_point(p)
-            d = float(np.hypot(*(p - q)))
-            if isinstance(ob, CircularObstacle) and np.hypot(*(p - np.array(ob.center))) < ob.radius:
-                d = -d  # inside the cylinder
+            d = dist[i]
+            if isinstance(ob, CircularObstacle):
+                d, j = (-d if dist[j] < ob.radius else d), j + 1  # negative inside the cylinder
             if d < best[0]:
-                best = (d, q, i)
+                best = (d, np.array(points[i]), i)
         return best
 
     def clearance(self, position, robot_radius: float) -> float:
