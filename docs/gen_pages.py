@@ -69,7 +69,10 @@ def plugin_page() -> str:
 
 def _folder(env: str, argv: list[str], tmp: Path) -> Path:
     if os.environ.get(env):
-        return Path(os.environ[env])
+        given = Path(os.environ[env])
+        if not given.is_dir():
+            raise SystemExit(f"{env}={given}: no such folder (unset it to run the command here)")
+        return given
     out = tmp / argv[0]
     subprocess.run([sys.executable, "-m", "experiments.cli", *argv, "--out", str(out), "--no-progress"], cwd=ROOT,
                    check=True, stdout=subprocess.DEVNULL)

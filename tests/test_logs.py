@@ -6,7 +6,8 @@ measurement sequence; replaying masking windows gives, for each estimator, the e
 propagation written here over the run's own arrays (``log.npz``), to 1e-6 px: the bag's stamps are
 integer nanoseconds, so each period's ``dt`` may differ from the log's float by up to 1 ns (1e-9 s over
 50 ms, relative 2e-8), whose effect over 400 periods of features of at most a few hundred pixels is
-far below 1e-6 px; everything else travels as float64, bit for bit.
+far below 1e-6 px; the features travel as float64 pixels (``X k`` then ``/ k``: at most an ulp), the rest
+bit for bit.
 """
 
 from __future__ import annotations
@@ -55,6 +56,9 @@ def test_every_format_reads_back_the_same_sequence(exported, run_dir):
     np.testing.assert_array_equal(ref.visible, log["visible"])
     np.testing.assert_array_equal(ref.qdot[1:], log["q_measured"][:-1])  # the twist of the period ending at t_k
     np.testing.assert_array_equal(ref.t, log["t"])
+    np.testing.assert_array_equal(ref.theta, log["theta_meas"])
+    np.testing.assert_allclose(ref.s, log["s_meas"], rtol=1e-15, atol=0)  # measured, noise included: X k / k
+    assert np.isnan(ref.s[~np.repeat(ref.visible, 2, axis=1)]).all()
     for fmt in ("ros2", "mcap", "ros1", "parquet"):
         rec = _read(exported[fmt])
         assert np.abs(rec.t - ref.t).max() <= 1e-9, fmt  # integer-nanosecond stamps
@@ -77,11 +81,13 @@ def _open_loop_px(log: RunLog, a: int, L: int, name: str, px: float) -> np.ndarr
     """The reference: the estimator propagated over the run's own arrays, written without the replay's code."""
     sc = scenarios.load("exp-like")
     est = estimators.create(name, geometry=sc.model_geometry()[0], f=sc.model_geometry()[1])
-    psi = np.concatenate([log["s"][a - 1], log["z"][a - 1]])
+    # what the robot had: the measured features (noise included), the encoders' velocities and pan reading
+    psi = np.concatenate([log["s_meas"][a - 1], log["z"][a - 1]])
     out = []
     for k in range(a, a + L):
-        psi = est.propagate(psi, log["q_measured"][k - 1], float(log["theta"][k - 1]), float(log["t"][k] - log["t"][k - 1]))
-        out.append(np.linalg.norm(log["s"][k] - psi[:8]) * px)
+        psi = est.propagate(psi, log["q_measured"][k - 1], float(log["theta_meas"][k - 1]),
+                            float(log["t"][k] - log["t"][k - 1]))
+        out.append(np.linalg.norm(log["s_meas"][k] - psi[:8]) * px)
     return np.array(out)
 
 

@@ -87,14 +87,15 @@ class _Loop:
         depth = self.depth.observe(obs)
         return obs, seen, SensorInput(obs.s, obs.visible, depth, seen.d_coll, seen.alpha, obs.d_occ, theta_meas)
 
-    def record(self, obs, sonar, out, applied, clearance) -> None:
+    def record(self, obs, sonar, out, applied, clearance, theta_meas: float) -> None:
         s_est, z_est = split_psi(self.cstate.estimate.psi)
         values = {"t": self.t, "pose": self.platform.pose, "theta": self.platform.theta, "s": obs.s_true,
                   "z": obs.z_true, "s_est": s_est, "z_est": z_est, "visible": obs.visible, "failure": obs.failure,
                   "mu_coll": out.mu_coll, "mu_occ": out.mu_occ, "d_coll": sonar.d_coll, "alpha": sonar.alpha,
                   "d_occ": obs.d_occ, "clearance": clearance, "q_cmd": out.command, "q_unsat": out.unsaturated,
                   "q_applied": applied, "saturated": out.saturated, "pan_guarded": out.pan_guarded,
-                  "feature_error_px": float(np.linalg.norm(obs.s_true - self.s_star) * self.px)}
+                  "feature_error_px": float(np.linalg.norm(obs.s_true - self.s_star) * self.px),
+                  "s_meas": np.where(np.repeat(obs.visible, 2), obs.s, np.nan), "theta_meas": theta_meas}
         for key, value in values.items():
             self.rows[key].append(np.array(value, copy=True) if isinstance(value, np.ndarray) else value)
 
@@ -154,7 +155,7 @@ class _Loop:
         c2 = time.perf_counter()
         applied = sc.limits.apply(out.command, self.platform.qdot, sc.sample_period)
         clearance = sc.world.clearance(self.platform.pose[:2], sc.limits.radius)
-        self.record(obs, sonar, out, applied, clearance)
+        self.record(obs, sonar, out, applied, clearance, sensors.theta)
         if clearance <= 0:
             self.rows["q_measured"].append(np.full(3, np.nan))
             return False

@@ -9,10 +9,12 @@ import numpy as np
 
 from experiments import provenance
 
-#: The arrays of ``log.npz``, one entry per step (the first axis), in the order they are recorded.
+#: The arrays of ``log.npz``, one entry per step (the first axis), in the order they are recorded. ``s`` and ``z``
+#: are the truth; ``s_meas`` the measured features (noise included; NaN where a point is not seen) and
+#: ``theta_meas`` the pan encoder's reading, what the robot itself had (``visloss export`` writes them).
 LOG_KEYS = ("t", "pose", "theta", "s", "z", "s_est", "z_est", "visible", "failure", "mu_coll", "mu_occ", "d_coll",
             "alpha", "d_occ", "clearance", "q_cmd", "q_unsat", "q_applied", "q_measured", "saturated", "pan_guarded",
-            "feature_error_px")
+            "feature_error_px", "s_meas", "theta_meas")
 
 
 @dataclass
