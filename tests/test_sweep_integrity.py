@@ -28,6 +28,7 @@ import dask.distributed as dd  # noqa: E402
 import pyarrow as pa  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 
+from experiments.plots.style import estimator_color
 from experiments.studies import sweep, sweep_cells
 def _fresh_offload_executor() -> None:
     """distributed's module-level offload executor, with a thread again, in a forked child.
@@ -327,7 +328,7 @@ def test_the_cell_hash_follows_its_recipe():
 
 
 def test_scalar():
-    assert sweep._scalar(2) == 2.0 and isinstance(sweep._scalar(2), float)
+    assert sweep._scalar(2) == 2 and isinstance(sweep._scalar(2), int)  # a step count prints as 50, not 50.0
     assert sweep._scalar(0.5) == 0.5
     assert sweep._scalar([3, 4]) == 5.0 and sweep._scalar([3.0, 4]) == 5.0
     assert sweep._scalar(True) == "true"
@@ -862,16 +863,21 @@ def test_the_figures_show_the_cells(tmp_path, figures):
         warnings.simplefilter("error")  # nothing to warn about (matplotlib warns of contradictory arguments)
         sweep.report(tmp_path)
     assert list(figures.figs) == ["sweep_loss_duration_s", "sweep_camera_feature_noise_px"]
+    # against the occlusion duration, one line per estimator and noise level (pooled, they made one band
+    # from round-off to pixels); against the noise, one per estimator
+    by_level = [f"{e}, feature_noise_px = {n}" for e in ("euler", "exact") for n in ("0.5", "1")]
     for stem, fig in figures.figs.items():
-        assert fig["size"] == (11.0, 4.0) and fig["yscale"] == ("log", "linear") and fig["ylim2"] == (-0.05, 1.05)
-        assert fig["side_by_side"] and fig["success_style"] == {("o", "-")}
-        xlabel = "occlusion duration [s]" if stem == "sweep_loss_duration_s" else "camera.feature_noise_px"
+        loss_axis = stem == "sweep_loss_duration_s"
+        assert fig["size"] == (11.0, 4.8) and fig["yscale"] == ("log", "linear") and fig["ylim2"] == (-0.05, 1.05)
+        assert fig["side_by_side"] and fig["success_style"] == ({("o", "-"), ("o", "--")} if loss_axis else {("o", "-")})
+        xlabel = "occlusion duration [s]" if loss_axis else "camera.feature_noise_px"
         assert fig["labels"] == (xlabel, "RMS ||s - s~|| in the loss [px] (median, 5-95 %)", xlabel, "success rate")
-        assert fig["legend"] == (["euler", "exact"], 8.0)
+        assert fig["legend"] == ((by_level if loss_axis else ["euler", "exact"]), 8.0)
         assert fig["grid"] == [(True, True, 0.3), (True, True, 0.3)]
-        for est, (x, y, color, marker, style) in fig["lines"].items():
-            assert (marker, style) == ("o", "-")
-        assert len(fig["bands"]) == 2
+        for label, (x, y, color, marker, style) in fig["lines"].items():
+            assert (marker, style) == ("o", "--" if label.endswith("= 1") else "-")
+            assert color == estimator_color(label.split(",")[0])  # each estimator its colour in every figure
+        assert len(fig["bands"]) == (4 if loss_axis else 2)
         for (verts, face, alpha), (x, y, color, *_) in zip(fig["bands"], fig["lines"].values()):
             import matplotlib.colors as mc
 
@@ -888,10 +894,11 @@ def test_the_figures_show_the_cells(tmp_path, figures):
     verts = figures.figs["sweep_camera_feature_noise_px"]["bands"][1][0]  # exact: all zero, floored like the line
     assert set(map(tuple, verts)) == {(0.5, 1e-16), (1.0, 1e-16)}
     loss = figures.figs["sweep_loss_duration_s"]
-    x, y = loss["lines"]["euler"][:2]
-    assert x == [0.25, 0.5]  # two bins, not three
-    assert y == pytest.approx([statistics.median([0.5, 1.0, 1.0, 2.0]), statistics.median([2.0, 4.0, 4.0, 8.0])])
-    assert loss["success"]["euler"] == ([0.25, 0.5], [1.0, 0.0])
+    for noise, label in ((0.5, by_level[0]), (1.0, by_level[1])):
+        x, y = loss["lines"][label][:2]
+        assert x == [0.25, 0.5]  # two bins, not three
+        assert y == pytest.approx([noise * statistics.median([1.0, 2.0]), noise * statistics.median([4.0, 8.0])])
+        assert loss["success"][label] == ([0.25, 0.5], [1.0, 0.0])
 
 
 def test_the_report_of_explicit_cells_keeps_the_missing_values(tmp_path, figures):
