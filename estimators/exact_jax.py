@@ -85,6 +85,28 @@ def batched_kernel():
     return jax.jit(jax.vmap(_map, in_axes=(0, 0, 0, 0, None)))
 
 
+@functools.cache
+def single_kernel():
+    """One sample, jitted: ``x = [psi (3n), qdot (3), theta, dt]`` in one array, ``[psi1 (3n), suspect]`` out.
+
+    One array each way: JAX's per-call cost is per argument converted (~40 us for the
+    four arrays of :func:`batched_kernel` with one sample, ~20 us for this one).
+    """
+    jax, jnp = jax_modules()
+
+    def one(x, params):
+        n3 = x.shape[0] - 5
+        psi1, suspect = flow(x[:n3], x[n3 : n3 + 3], x[n3 + 3], x[n3 + 4], params)
+        return jnp.concatenate([psi1, suspect[None].astype(x.dtype)])
+
+    return jax.jit(one)
+
+
+#: Samples per call of the batched kernel: at B = 1e6 a single call takes ~82,000 page faults
+#: (XLA's temporaries, ~320 MiB fresh each call); slices of 1e5 reuse their memory.
+SLICE = 100_000
+
+
 def rollout(psi0, qdots, thetas, dts, params):
     """Reconstructed ``psi`` after each of ``m`` periods of loss: ``(m, 3n)``, through a ``lax.scan``.
 
@@ -113,23 +135,36 @@ class ExactJaxEstimator(Estimator):
     batched = True
     differentiable = True
     provides_covariance = False
+    single_sample_path = True  # one sample through single_kernel: one array in, one out
+
+    def _propagate_one(self, psi, qdot, theta, dt):
+        jax, _ = jax_modules()
+        g = self.geometry
+        with jax.enable_x64(True):
+            out = np.asarray(single_kernel()(np.array(psi + qdot + [theta, dt]), (g.Dx, g.Cx, g.Cy, self.f)))
+        psi1 = out[:-1]
+        n = psi1.size // 3
+        # the screen failed, or the result left the domain: the array path decides and reports
+        if out[-1] or not (np.isfinite(out[-1] + psi1.sum()) and psi1[2 * n :].min() > 0):
+            return None
+        return psi1
 
     def _propagate(self, psi, qdot, theta, dt):
         jax, jnp = jax_modules()
         B = psi.shape[0]
         g = self.geometry
         n = psi.shape[1] // 3
+        out = np.empty_like(psi)
+        suspect = np.empty(B, dtype=bool)
+        q, th, T = np.broadcast_to(qdot, (B, 3)), np.broadcast_to(theta, (B,)), np.broadcast_to(dt, (B,))
         with jax.enable_x64(True):
-            X1, Y1, z1, suspect = batched_kernel()(
-                jnp.asarray(psi),
-                jnp.asarray(np.broadcast_to(qdot, (B, 3))),
-                jnp.asarray(np.broadcast_to(theta, (B,))),
-                jnp.asarray(np.broadcast_to(dt, (B,))),
-                (g.Dx, g.Cx, g.Cy, self.f),
-            )
-            out = np.empty_like(psi)
-            out[:, 0 : 2 * n : 2], out[:, 1 : 2 * n : 2], out[:, 2 * n :] = X1, Y1, z1
-            suspect = np.asarray(suspect)
+            for lo in range(0, B, SLICE):
+                s = slice(lo, min(lo + SLICE, B))
+                X1, Y1, z1, sus = batched_kernel()(jnp.asarray(psi[s]), jnp.asarray(q[s]), jnp.asarray(th[s]),
+                                                   jnp.asarray(T[s]), (g.Dx, g.Cx, g.Cy, self.f))
+                o = out[s]
+                o[:, 0 : 2 * n : 2], o[:, 1 : 2 * n : 2], o[:, 2 * n :] = X1, Y1, z1
+                suspect[s] = np.asarray(sus)
         if suspect.any():
             check_depth_within_period(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f, np.flatnonzero(suspect))
         return out

@@ -1,7 +1,9 @@
 """Names to estimator factories: built-ins, run-time registrations and entry-point plugins.
 
 Built-ins are ``"module:attr"`` strings imported on first use (CasADi and
-scipy load only when asked for). Third-party packages declare
+scipy load only when asked for). A built-in that needs an optional extra
+(``exact-numba``: ``pip install "visloss[fast]"``) is listed only where its
+module is installed; asking for it elsewhere says what to install. Third-party packages declare
 
     [project.entry-points."visloss.estimators"]
     my-name = "my_package.module:MyEstimator"
@@ -21,6 +23,7 @@ run``, ``compare``, ``estimators``.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import warnings
 from importlib.metadata import entry_points
 from dataclasses import dataclass, field
@@ -39,6 +42,11 @@ _BUILTINS: dict[str, str] = {
     "ekf": "estimators.ekf:EKFEstimator",
     "ukf": "estimators.ukf:UKFEstimator",
     "exact-jax": "estimators.exact_jax:ExactJaxEstimator",
+}
+#: Built-ins that need an optional extra: name -> (factory, the module it needs, the extra that installs it).
+#: Registered only where that module is installed (looked up, not imported, on first use).
+_OPTIONAL: dict[str, tuple[str, str, str]] = {
+    "exact-numba": ("estimators.exact_numba:ExactNumbaEstimator", "numba", "fast"),
 }
 
 _registry: dict[str, str | Callable[..., Any]] = dict(_BUILTINS)
@@ -102,6 +110,9 @@ def _load_plugins() -> None:
     if _plugins_loaded:
         return
     _plugins_loaded = True
+    for name, (target, module, _) in _OPTIONAL.items():
+        if name not in _registry and importlib.util.find_spec(module) is not None:
+            _registry[name] = target
     try:
         eps = entry_points(group=ENTRY_POINT_GROUP)
     except Exception as exc:  # a corrupt distribution's metadata must not break the package
@@ -133,7 +144,7 @@ def _resolve(name: str, target) -> Callable[..., Any] | None:
             return target.load()
         return target
     except Exception as exc:
-        if name in _BUILTINS:
+        if name in _BUILTINS or name in _OPTIONAL:
             raise
         warnings.warn(f"estimator plugin {name!r} failed to load and is skipped: {exc!r}", PluginWarning, stacklevel=4)
         _registry.pop(name, None)
@@ -155,6 +166,9 @@ def get(name: str) -> Callable[..., Any]:
         if factory is not None:
             _registry[name] = factory
             return factory
+    if name in _OPTIONAL:
+        _, module, extra = _OPTIONAL[name]
+        raise ValueError(f"estimator {name!r} needs {module}, which is not installed: pip install \"visloss[{extra}]\"")
     raise ValueError(f"unknown estimator {name!r}; valid names: {', '.join(names())}")
 
 

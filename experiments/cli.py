@@ -62,6 +62,8 @@ def _bench(sub) -> None:
     p.add_argument("--estimators", nargs="+", help="names to time (default: all registered)")
     p.add_argument("--quick", action="store_true", help="B = 2000 (or a short sweep), for a smoke test")
     p.add_argument("--sweep", action="store_true", help="exact vs exact-jax point-steps/s for B = 1 .. 1e6")
+    p.add_argument("--slow-batch", type=positive, default=2000,
+                   help="batch for estimators declaring batched = False (they loop in Python; default 2000)")
 
 
 def _set_option(p) -> None:
@@ -95,6 +97,9 @@ def _compare(sub) -> None:
     p.add_argument("--measurement", choices=["geometric", "image"], default=None,
                    help="override every scenario's measurement (image: rendered frames through the pipeline)")
     _set_option(p)
+    p.add_argument("--workers", type=positive, default=None,
+                   help="processes for the new runs (default: one per core, at least two runs each; 1: all in this process)")
+    p.add_argument("--pdf", action="store_true", help="also write the figures as PDF (default: PNG only)")
     p.add_argument("--replay", metavar="MANIFEST", help="rerun exactly what a manifest.json describes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 

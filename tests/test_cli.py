@@ -16,7 +16,8 @@ from experiments import cli
 
 def test_every_command_has_a_smoke_test():
     commands = set(cli.build_parser()._subparsers._group_actions[0].choices)
-    tested = {"validate", "bench", "estimators", "scenarios", "run", "compare", "sweep", "sensitivity", "study"}
+    tested = {"validate", "bench", "estimators", "scenarios", "run", "compare", "sweep", "sensitivity", "study",
+              "export", "replay"}  # export and replay: tests/test_logs.py
     assert commands == tested, commands ^ tested
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from experiments import cli
@@ -29,9 +30,10 @@ def paper_compare(tmp_path_factory):
 
 def test_compare_writes_everything(paper_compare):
     out, rows = paper_compare
-    for name in ("summary.csv", "summary.json", "manifest.json", "errors_paper-sim.png", "errors_paper-sim.pdf",
-                 "trajectories_paper-sim.png", "bars.png", "bars.pdf"):
+    for name in ("summary.csv", "summary.json", "manifest.json", "errors_paper-sim.png", "trajectories_paper-sim.png",
+                 "bars.png"):
         assert (out / name).is_file(), name
+    assert not list(out.glob("*.pdf"))  # PDF only on request (--pdf)
     assert {r["estimator"] for r in rows} >= {"exact", "euler", "rk4", "casadi", "hold-last"}
     for r in rows:
         assert ROW_KEYS <= set(r), set(r) ^ ROW_KEYS
@@ -69,6 +71,54 @@ def test_rerun_and_replay_are_bit_identical(tmp_path):
         return [{k: v for k, v in r.items() if k != "us_per_step"} for r in json.loads((folder / "summary.json").read_text())]
 
     assert numbers(a) == numbers(b) == numbers(c)
+
+
+def _numbers(folder):
+    """summary.json rows without the timing column, and every log.npz array, by run."""
+    rows = [{k: v for k, v in r.items() if k != "us_per_step"} for r in json.loads((folder / "summary.json").read_text())]
+    arrays = {}
+    for path in sorted((folder / "runs").glob("*/*/log.npz")):
+        with np.load(path) as data:
+            arrays[path.parent.relative_to(folder).as_posix()] = {k: data[k] for k in data.files}
+    return rows, arrays
+
+
+def test_parallel_compare_is_bit_identical_to_serial(tmp_path):
+    """Runs spread over 2 processes give the same rows (timings excepted) and the same log arrays, bit for bit."""
+    src = (compare.scenarios.SCENARIO_DIR / "paper-sim.toml").read_text()
+    path = tmp_path / "short.toml"
+    path.write_text(src.replace('name = "paper-sim"', 'name = "short"').replace("max_steps = 1200", "max_steps = 120")
+                    .replace("start_step = 50\nlength_steps = 200", "start_step = 20\nlength_steps = 60")
+                    .replace("feature_noise_px = 0.0", "feature_noise_px = 0.5"))
+    sources = [compare.scenarios.load(str(path)).source, compare.scenarios.load("exp-like").source]
+    names = ["exact", "euler", "rk4", "ekf", "hold-last"]
+    serial = compare.run_compare(sources, names, tmp_path / "serial", quick=True, progress=False, workers=1)
+    parallel = compare.run_compare(sources, names, tmp_path / "parallel", quick=True, progress=False, workers=2)
+    assert [(r["scenario"], r["estimator"]) for r in parallel] == [(r["scenario"], r["estimator"]) for r in serial]
+    a_rows, a_arrays = _numbers(tmp_path / "serial")
+    b_rows, b_arrays = _numbers(tmp_path / "parallel")
+    assert a_rows == b_rows and len(a_arrays) == len(names) * 2
+    assert a_arrays.keys() == b_arrays.keys()
+    for run, arrays in a_arrays.items():
+        assert arrays.keys() == b_arrays[run].keys(), run
+        for key, value in arrays.items():
+            np.testing.assert_array_equal(b_arrays[run][key], value, err_msg=f"{run} {key}")  # bit for bit (NaNs alike)
+    # a rerun reuses every stored run, in either mode
+    again = compare.run_compare(sources, names, tmp_path / "parallel", quick=True, progress=False, workers=2)
+    assert json.loads((tmp_path / "parallel" / "manifest.json").read_text())["reused_runs"] == len(again)
+
+
+def test_pool_size():
+    assert compare.pool_size(1, 20) == 1 and compare.pool_size(4, 3) == 3 and compare.pool_size(2, 0) == 1
+    assert compare.pool_size(None, 3) == 1  # fewer than two new runs per process: in this process
+
+
+def test_pdf_on_request(tmp_path):
+    out = tmp_path / "out"
+    compare.run_compare([compare.scenarios.load("exp-like").source], ["exact"], out, quick=True, progress=False,
+                        figure_formats=("png", "pdf"))
+    for stem in ("errors_exp-like", "trajectories_exp-like", "bars"):
+        assert (out / f"{stem}.png").is_file() and (out / f"{stem}.pdf").is_file(), stem
 
 
 def test_a_users_scenario_file_and_a_bad_one(tmp_path):

@@ -132,3 +132,33 @@ def test_sensitivity_command(tmp_path):
     assert cli.main(["sensitivity", "--scenario", "exp-like", "--quick", "--out", str(tmp_path)]) == 0
     for name in ("sensitivity.json", "sensitivity.csv", "sensitivity.png", "sensitivity.pdf"):
         assert (tmp_path / name).is_file()
+
+
+def test_single_sample_path_and_its_fallback():
+    """One sample goes through the jitted one-array kernel; a sample its screen cannot clear takes the array
+    path, which reports the crossing as exact does."""
+    from estimators import DepthCrossingError
+    from estimators.exact_jax import single_kernel
+
+    ej, e = estimators.create("exact-jax"), estimators.create("exact")
+    for c in random_cases(8, 10) + singular_cases(9):
+        # same closed form, two array libraries: 1e-12 (observed ~1e-15)
+        np.testing.assert_allclose(ej.propagate(c.psi, c.qdot, c.theta, c.dt), e.propagate(c.psi, c.qdot, c.theta, c.dt),
+                                   rtol=0, atol=1e-12, err_msg=c.label)
+    assert single_kernel.cache_info().currsize == 1
+    psi, qdot = np.array([0.1, 0.0, 0.06]), np.array([2.0, 0.0, 0.0])  # z falls by 0.1 m in 0.05 s
+    with pytest.raises(DepthCrossingError, match="point 0"):
+        ej.propagate(psi, qdot, 0.0, 0.05)
+
+
+def test_huge_batches_go_in_slices(monkeypatch):
+    """Batches beyond SLICE are cut into slices (and a remainder); the result is that of one call."""
+    import estimators.exact_jax as ejm
+
+    rng = np.random.default_rng(2)
+    cases = random_cases(2, 25)
+    P, Q = np.array([c.psi for c in cases]), np.array([c.qdot for c in cases])
+    T = rng.uniform(-1, 1, len(cases))
+    whole = estimators.create("exact-jax").propagate(P, Q, T, 0.05)
+    monkeypatch.setattr(ejm, "SLICE", 10)
+    np.testing.assert_array_equal(estimators.create("exact-jax").propagate(P, Q, T, 0.05), whole)

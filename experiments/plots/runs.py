@@ -51,8 +51,10 @@ def draw_map(ax, scenario: Scenario, envelopes: bool = True) -> None:
     ax.plot(pts[:, 0], pts[:, 1], "s", color="tab:green", ms=4, label="landmark")
 
 
-def trajectory_figure(log: RunLog, scenario: Scenario, ax=None, label: str | None = None, every: int = 40):
-    """The robot's path with the camera's heading at intervals (arrows)."""
+def trajectory_figure(log: RunLog, scenario: Scenario, ax=None, label: str | None = None, every: int = 40,
+                      legend: bool = True):
+    """The robot's path with the camera's heading at intervals (arrows); ``legend=False`` leaves the legend
+    to the caller (one legend for many paths drawn on one ``ax``)."""
     plt = _pyplot()
     fig = None
     if ax is None:
@@ -65,11 +67,13 @@ def trajectory_figure(log: RunLog, scenario: Scenario, ax=None, label: str | Non
         ax.arrow(pose[k, 0], pose[k, 1], 0.3 * np.cos(pan), 0.3 * np.sin(pan), width=0.005, color=line.get_color(), alpha=0.6)
     lost = ~log["visible"].all(axis=1)
     ax.plot(pose[lost, 0], pose[lost, 1], ".", ms=2, color="tab:orange", label="image lost" if fig else None)
-    ax.plot(*scenario.goal_pose[:2], "*", color="k", ms=10, label="goal")
+    if "goal" not in ax.get_legend_handles_labels()[1]:  # once per map, however many paths are drawn on it
+        ax.plot(*scenario.goal_pose[:2], "*", color="k", ms=10, label="goal")
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.legend(loc="best", fontsize=8)
+    if legend:
+        ax.legend(loc="best", fontsize=8)
     return fig
 
 
@@ -148,15 +152,20 @@ def run_figures(log: RunLog, scenario: Scenario, out: Path) -> list[Path]:
     return paths
 
 
-def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dict], out: Path) -> list[Path]:
+#: dpi of the comparison's PNGs: 100 keeps 8-pt labels legible at about half the pixels (and time) of 150.
+COMPARISON_DPI = 100
+
+
+def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dict], out: Path,
+                       formats: tuple[str, ...] = ("png",)) -> list[Path]:
     """Per scenario: every estimator's ``||s - s~||`` over time (log scale, losses shaded) and trajectories
-    on one map; and one bar chart of RMS error and time per step."""
+    on one map; and one bar chart of RMS error and time per step. PNG by default; ``"pdf"`` in ``formats`` too."""
     plt = _pyplot()
     out = Path(out)
     paths = []
 
     def save(fig, stem):
-        paths.extend(save_figure(fig, out, stem))
+        paths.extend(save_figure(fig, out, stem, dpi=COMPARISON_DPI, formats=formats))
 
     for sc in scenario_list:
         runs = [(name, log) for (scn, name), log in logs.items() if scn == sc.name]
@@ -180,10 +189,18 @@ def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dic
         fig, ax = plt.subplots(figsize=(8, 5))
         draw_map(ax, sc)
         for name, log in runs:
-            trajectory_figure(log, sc, ax=ax, label=name, every=10**9)
+            trajectory_figure(log, sc, ax=ax, label=name, every=10**9, legend=False)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the map: no search for a spot
         ax.set_title(f"{sc.name}: trajectories")
         save(fig, f"trajectories_{sc.name}")
 
+    save(_bars_figure(rows), "bars")
+    return paths
+
+
+def _bars_figure(rows: list[dict]):
+    """RMS ``||s - s~||`` while lost and estimator time per step, one bar per estimator and scenario."""
+    plt = _pyplot()
     names = list(dict.fromkeys(r["estimator"] for r in rows))
     scen = list(dict.fromkeys(r["scenario"] for r in rows))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
@@ -205,5 +222,4 @@ def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dic
         ax.set_ylabel(lab)
         ax.grid(True, axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
-    save(fig, "bars")
-    return paths
+    return fig

@@ -1,4 +1,4 @@
-"""Matplotlib without a display, and figures saved as PNG and PDF side by side."""
+"""Matplotlib without a display, and figures saved as PNG and PDF side by side (or PNG alone)."""
 
 from __future__ import annotations
 
@@ -15,13 +15,13 @@ def pyplot():
     return plt
 
 
-def save_figure(fig, out: Path, stem: str, dpi: int = 120) -> list[Path]:
-    """Write ``stem.png`` and ``stem.pdf`` into ``out`` and close the figure; returns the paths."""
+def save_figure(fig, out: Path, stem: str, dpi: int = 120, formats: tuple[str, ...] = ("png", "pdf")) -> list[Path]:
+    """Write ``stem.<ext>`` for each of ``formats`` into ``out`` and close the figure; returns the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     paths = []
-    for ext in ("png", "pdf"):
+    for ext in formats:
         paths.append(out / f"{stem}.{ext}")
         fig.savefig(paths[-1], dpi=dpi)
     pyplot().close(fig)
@@ -30,7 +30,7 @@ def save_figure(fig, out: Path, stem: str, dpi: int = 120) -> list[Path]:
 
 #: One colour per estimator in every figure (matplotlib's tab10, then tab20 for plugins).
 ESTIMATOR_COLORS = {
-    "exact": "#1f77b4", "exact-jax": "#17becf", "casadi": "#9467bd", "scipy": "#8c564b", "rk4": "#2ca02c",
+    "exact": "#1f77b4", "exact-jax": "#17becf", "exact-numba": "#aec7e8", "casadi": "#9467bd", "scipy": "#8c564b", "rk4": "#2ca02c",
     "abm4": "#bcbd22", "euler": "#ff7f0e", "ekf": "#d62728", "ukf": "#e377c2", "hold-last": "#7f7f7f",
 }
 

@@ -11,6 +11,9 @@ orders of magnitude and compare ratios within one run.
 
 from __future__ import annotations
 
+import math
+import os
+import platform
 import time
 
 import numpy as np
@@ -23,7 +26,39 @@ N_POINTS = 9
 DT = 0.05
 
 
-def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None) -> list[dict]:
+def machine() -> dict:
+    """What the timings were taken on: CPU model, cores (all, and those this process may use), versions."""
+    from importlib import metadata
+
+    model = None
+    try:
+        with open("/proc/cpuinfo") as fh:
+            model = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), None)
+    except OSError:
+        pass
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    out = {"cpu": model or platform.processor() or platform.machine(), "cores": os.cpu_count(), "usable_cores": usable}
+    for name in ("numpy", "jax", "numba"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def machine_line(m: dict) -> str:
+    versions = ", ".join(f"{k} {m[k] or 'not installed'}" for k in ("numpy", "jax", "numba"))
+    return f"machine: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable); {versions}"
+
+
+def batch_for(est, batch: int, slow_batch: int) -> int:
+    """The batch an estimator is timed on: ``batch``, or ``min(batch, slow_batch)`` for one that declares
+    ``batched = False`` (it loops over samples in Python: per-sample cost does not depend on B). Decided by
+    the declared property, never by a timing, so the table's B is the batch that was timed."""
+    return batch if est.properties()["batched"] else min(batch, slow_batch)
+
+
+def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None, slow_batch: int = 2000) -> list[dict]:
     rng = np.random.default_rng(seed)
     psi = random_state(rng, N_POINTS)
     qdot, theta = np.array([0.3, 0.4, -0.2]), 0.3
@@ -40,44 +75,58 @@ def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None) -> 
     ]
     rows = []
     for label, est in contenders:
+        B = batch_for(est, batch, slow_batch)
+        warm = B if est.properties()["batched"] else 1  # XLA compiles per shape
+        est.propagate(P[:warm], Q[:warm], TH[:warm], DT)  # compilation (XLA, numba's cache) is not timed
         single = provenance.median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=20)
         repeat = max(1, min(2000, int(0.05 / single)))
         single = provenance.median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=repeat)
-        # Slow methods are timed on a smaller batch (stated in the table): per-sample cost is what matters.
-        B = batch if single < 20e-6 else min(batch, 2000)
-        batched = provenance.median_time(lambda: est.propagate(P[:B], Q[:B], TH[:B], DT), repeat=1, rounds=3) / B
+        times = [provenance.median_time(lambda: est.propagate(P[:B], Q[:B], TH[:B], DT), repeat=1, rounds=1)
+                 for _ in range(5 if B >= 10_000 else 3)]
+        batched, fastest = float(np.median(times)) / B, min(times) / B
         err = relative_error(est.propagate(psi, qdot, theta, DT), truth)
-        rows.append({"estimator": label, "us_single": single * 1e6, "ns_per_sample": batched * 1e9, "B": B,
-                     "point_steps_per_s": N_POINTS / batched, "error": err})
+        rows.append({"estimator": label, "us_single": single * 1e6, "ns_per_sample": batched * 1e9,
+                     "ns_per_sample_min": fastest * 1e9, "B": B, "point_steps_per_s": N_POINTS / batched,
+                     "error": err})
     return rows
 
 
-def report(rows: list[dict]) -> str:
+def report(rows: list[dict], batch: int | None = None) -> str:
     base = next(r for r in rows if r["estimator"] == "exact")
     ivp = next(r for r in rows if r["estimator"].startswith("solve_ivp DOP853"))
-    head = (f"{'estimator':<24} {'single us':>10} {'x exact':>8} {'batched ns/sample':>18} {'B':>7} "
+    head = (f"{'estimator':<24} {'single us':>10} {'x exact':>8} {'batched ns/sample':>18} {'min':>7} {'B':>7} "
             f"{'point-steps/s':>14} {'x exact':>8} {'error vs truth':>15}")
-    lines = [f"n = {N_POINTS} points, dt = {DT} s", head, "-" * len(head)]
+    batch = batch or max(r["B"] for r in rows)
+    lines = [machine_line(machine()),
+             f"n = {N_POINTS} points, dt = {DT} s; batched: median (and min) of timed calls on exactly B samples "
+             f"(B = {batch}; estimators declaring batched = False loop in Python and are timed on the B shown)",
+             head, "-" * len(head)]
     for r in rows:
         lines.append(
             f"{r['estimator']:<24} {r['us_single']:>10.2f} {r['us_single'] / base['us_single']:>8.1f} "
-            f"{r['ns_per_sample']:>18.1f} {r['B']:>7d} {r['point_steps_per_s']:>14.3g} "
-            f"{r['ns_per_sample'] / base['ns_per_sample']:>8.1f} {r['error']:>15.2e}"
+            f"{r['ns_per_sample']:>18.1f} {r['ns_per_sample_min']:>7.1f} {r['B']:>7d} {r['point_steps_per_s']:>14.3g} "
+            f"{r['ns_per_sample'] / base['ns_per_sample']:>8.2f} {r['error']:>15.2e}"
         )
     speedup = ivp["us_single"] / base["us_single"]
     lines += [
         "",
+        "(x exact: time / exact's time, single and batched: below 1 is faster)",
         "targets:",
         f"  exact one propagate <= 10 us:                 {base['us_single']:.2f} us",
         f"  exact batched >= 3e7 point-steps/s:            {base['point_steps_per_s']:.3g}",
         f"  exact >= 100x faster than solve_ivp 1e-10:     {speedup:.0f}x "
         f"(error {base['error']:.1e} vs {ivp['error']:.1e})",
     ]
+    fast = next((r for r in rows if r["estimator"] == "exact-numba"), None)
+    if fast is not None:
+        lines.append(f"  exact-numba batched >= 1e8 and >= 3x exact:    {fast['point_steps_per_s']:.3g} point-steps/s, "
+                     f"{base['ns_per_sample'] / fast['ns_per_sample']:.2f}x (B = {fast['B']})")
     return "\n".join(lines)
 
 
 def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int = 0) -> list[dict]:
-    """Point-steps per second of ``exact`` (numpy) and ``exact-jax`` against the batch size.
+    """Point-steps per second of ``exact`` (numpy), ``exact-numba`` (where installed) and ``exact-jax``
+    against the batch size.
 
     ``exact-jax`` is timed twice: through the estimator interface (numpy in and out,
     checks included) and as the bare jitted kernel on arrays already in JAX (what a
@@ -89,6 +138,7 @@ def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int
     jax, jnp = jax_modules()
     rng = np.random.default_rng(seed)
     exact, ejax = estimators.create("exact"), estimators.create("exact-jax")
+    fast = estimators.create("exact-numba") if "exact-numba" in estimators.names() else None
     g = exact.geometry
     rows = []
     for B in sizes:
@@ -99,6 +149,9 @@ def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int
         rounds = 3 if B >= 100_000 else 5
         repeat = max(1, 20_000 // B)
         t_np = provenance.median_time(lambda: exact.propagate(P, Q, TH, DT), repeat, rounds)
+        if fast is not None:
+            fast.propagate(P, Q, TH, DT)  # its first call in this process loads the compiled loop
+            t_nb = provenance.median_time(lambda: fast.propagate(P, Q, TH, DT), repeat, rounds)
         t0 = time.perf_counter()
         ejax.propagate(P, Q, TH, DT)
         first = time.perf_counter() - t0
@@ -108,17 +161,22 @@ def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int
             kernel = batched_kernel()
             jax.block_until_ready(kernel(*args))
             t_k = provenance.median_time(lambda: jax.block_until_ready(kernel(*args)), repeat, rounds)
-        rows.append({"B": B, "numpy": B * N_POINTS / t_np, "jax_interface": B * N_POINTS / t_jx,
+        rows.append({"B": B, "numpy": B * N_POINTS / t_np, "numba": B * N_POINTS / t_nb if fast else math.nan,
+                     "jax_interface": B * N_POINTS / t_jx,
                      "jax_kernel": B * N_POINTS / t_k, "compile_s": max(first - t_jx, 0.0)})
     return rows
 
 
 def sweep_report(rows: list[dict]) -> str:
-    head = f"{'B':>9} {'exact numpy':>13} {'exact-jax':>13} {'jax kernel':>13} {'jax/numpy':>10} {'compile s':>10}"
-    lines = ["point-steps per second, n = 9 (exact-jax: via the interface; kernel: jitted, arrays in JAX)", head, "-" * len(head)]
+    head = (f"{'B':>9} {'exact numpy':>13} {'exact-numba':>13} {'exact-jax':>13} {'jax kernel':>13} {'numba/numpy':>12} "
+            f"{'jax/numpy':>10} {'compile s':>10}")
+    lines = [machine_line(machine()),
+             "point-steps per second, n = 9 (exact-numba, exact-jax: via the interface; kernel: jitted, arrays in JAX)",
+             head, "-" * len(head)]
     for r in rows:
-        lines.append(f"{r['B']:>9d} {r['numpy']:>13.3g} {r['jax_interface']:>13.3g} {r['jax_kernel']:>13.3g} "
-                     f"{r['jax_interface'] / r['numpy']:>10.2f} {r['compile_s']:>10.3f}")
+        lines.append(f"{r['B']:>9d} {r['numpy']:>13.3g} {r['numba']:>13.3g} {r['jax_interface']:>13.3g} "
+                     f"{r['jax_kernel']:>13.3g} {r['numba'] / r['numpy']:>12.2f} {r['jax_interface'] / r['numpy']:>10.2f} "
+                     f"{r['compile_s']:>10.3f}")
     return "\n".join(lines)
 
 
@@ -129,5 +187,6 @@ def main(args) -> int:
         print(sweep_report(batch_sweep(sizes, seed=args.seed)))
         return 0
     batch = 2000 if args.quick else args.batch
-    print(report(run(batch=batch, seed=args.seed, names=args.estimators)))
+    slow_batch = getattr(args, "slow_batch", 2000)
+    print(report(run(batch=batch, seed=args.seed, names=args.estimators, slow_batch=slow_batch), batch))
     return 0

@@ -6,7 +6,7 @@ commands differ). Writes into ``--out``:
 
 - ``summary.csv`` and ``summary.json`` (a list of rows, keys below);
 - ``runs/<scenario>/<estimator>/log.npz`` (+ ``log.json``, ``metrics.json``);
-- ``errors_<scenario>``, ``trajectories_<scenario>`` and ``bars`` figures (PNG and PDF);
+- ``errors_<scenario>``, ``trajectories_<scenario>`` and ``bars`` figures (PNG; PDF too with ``--pdf``);
 - ``manifest.json``: command line, every scenario as given, seeds, estimator
   properties, package versions, git commit and whether the tree was dirty.
   ``visloss compare --replay manifest.json`` reruns exactly that.
@@ -27,8 +27,12 @@ bit-identical between reruns with the same seed.
 from __future__ import annotations
 
 import csv
+import functools
 import math
+import multiprocessing
+import os
 import shutil
+import signal
 import sys
 from pathlib import Path
 
@@ -97,24 +101,36 @@ def error_row(sc: scenarios.Scenario, name: str, message: str) -> dict:
     return out
 
 
-def run_one(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLog | None, dict, bool]:
-    """``(log, row, reused)``: the stored run if its fingerprint matches, else a new run written to ``folder``.
-    A run that raises an expected error (a ``ValueError``: a bad start, an overflow) gets an error row."""
-    stamp = fingerprint(sc, name)
+def stored_run(sc: scenarios.Scenario, name: str, folder: Path) -> RunLog | None:
+    """The run stored in ``folder`` if its :func:`fingerprint` is this one's, else ``None``."""
     try:
-        if provenance.read_json(folder / FINGERPRINT) == stamp:
-            log = RunLog.load(folder / "log.npz")
-            return log, row(log, sc), True
+        if provenance.read_json(folder / FINGERPRINT) == fingerprint(sc, name):
+            return RunLog.load(folder / "log.npz")
     except (OSError, ValueError, KeyError):
         pass  # nothing stored, or from another configuration: run it
+    return None
+
+
+def new_run(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLog | None, dict]:
+    """``(log, row)`` of a new run written to ``folder`` (in this process or a worker's). A run that raises an
+    expected error (a ``ValueError``: a bad start, an overflow) gets an error row and no log."""
+    stamp = fingerprint(sc, name)
     (folder / FINGERPRINT).unlink(missing_ok=True)
     try:
         log = closed_loop.run(sc, name)
     except ValueError as exc:
-        return None, error_row(sc, name, str(exc).splitlines()[0]), False
+        return None, error_row(sc, name, str(exc).splitlines()[0])
     closed_loop.save_run(log, sc, folder)
     provenance.write_json(folder / FINGERPRINT, stamp)  # last: a run is stored once this exists
-    return log, row(log, sc), False
+    return log, row(log, sc)
+
+
+def run_one(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLog | None, dict, bool]:
+    """``(log, row, reused)``: the stored run if its fingerprint matches, else a new run written to ``folder``."""
+    log = stored_run(sc, name, folder)
+    if log is not None:
+        return log, row(log, sc), True
+    return (*new_run(sc, name, folder), False)
 
 
 def set_aside_stale(out: Path, jobs) -> list[Path]:
@@ -131,14 +147,72 @@ def set_aside_stale(out: Path, jobs) -> list[Path]:
     return moved
 
 
+def pool_size(workers: int | None, new_runs: int) -> int:
+    """How many processes run the ``new_runs`` runs: ``workers`` if given (1: in this process), else one per
+    core but at least two runs per process (each pays ~1 s of imports), and 1 (in this process) below that."""
+    if workers is not None:
+        return max(1, min(workers, new_runs))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    n = min(cores, new_runs // 2)
+    return n if n >= 2 else 1
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it writes the rows and stops the pool
+
+
+def _new_run_job(job: tuple) -> tuple:
+    i, sc, name, folder = job
+    return (i, *new_run(sc, name, folder))
+
+
+def _new_runs_task(task: list[tuple]) -> list[tuple]:
+    return [_new_run_job(job) for job in task]
+
+
+def runs(jobs: list, out: Path, workers: int | None = None):
+    """Yield ``(index, log, row, reused)`` for every ``(scenario, estimator)`` job as it finishes: stored runs
+    first (read here), then new runs, in this process or spread over :func:`pool_size` processes, one task per
+    estimator (its imports and compilation paid once). Each run depends only on its scenario (seed included)
+    and estimator, so where it runs does not change its numbers."""
+    new = []
+    for i, (sc, name) in enumerate(jobs):
+        log = stored_run(sc, name, out / "runs" / sc.name / name)
+        if log is None:
+            new.append((i, sc, name, out / "runs" / sc.name / name))
+        else:
+            yield i, log, row(log, sc), True
+    tasks: dict[str, list] = {}
+    for job in new:
+        tasks.setdefault(job[2], []).append(job)
+    # one estimator's runs in one task, unless that leaves fewer tasks than processes
+    n = pool_size(workers, len(new))
+    groups = list(tasks.values()) if len(tasks) >= n else [[job] for job in new]
+    if n == 1:
+        for job in new:
+            yield *_new_run_job(job), False
+        return
+    pool = multiprocessing.get_context("spawn").Pool(n, initializer=_ignore_sigint)
+    try:
+        for results in pool.imap_unordered(_new_runs_task, groups):
+            for result in results:
+                yield *result, False
+        pool.close()
+    finally:
+        pool.terminate()  # interrupted: the runs under way stop (a run without run.json is redone next time)
+        pool.join()
+
+
 def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick: bool = False,
                 seed: int | None = None, progress: bool = True, argv: list[str] | None = None,
-                measurement: str | None = None) -> list[dict]:
+                measurement: str | None = None, workers: int | None = None,
+                figure_formats: tuple[str, ...] = ("png",)) -> list[dict]:
     """Run every scenario (given as parsed TOML dicts) with every estimator; write everything into ``out``.
 
     A rerun into the same ``out`` reuses every stored run whose :func:`fingerprint` matches and sets aside
-    (``out/stale/``) those that are not part of this comparison. Interrupted (Ctrl-C), it writes the rows it
-    has, then lets the interruption through.
+    (``out/stale/``) those that are not part of this comparison. New runs go to :func:`pool_size` processes
+    (``workers``; 1: all in this process), with the same numbers as in one. Interrupted (Ctrl-C), it writes
+    the rows it has, then lets the interruption through. Figures in ``figure_formats`` (``"png"``, ``"pdf"``).
     """
     out = Path(out)
     built = build_scenarios(scenario_sources, quick, seed, measurement)
@@ -147,33 +221,40 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(sc, name) for sc in built for name in names]
     stale = set_aside_stale(out, jobs)
-    iterator = jobs
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(jobs, desc="compare", unit="run")
-    rows, logs, reused = [], {}, 0
     manifest = provenance.manifest(
         argv if argv is not None else sys.argv, quick=quick,
         estimators={n: dict(_estimators.spec(n).properties) for n in names},
         scenarios=[sc.source | {"seed": sc.seed, "max_steps": sc.max_steps} for sc in built])
+    done: dict[int, tuple] = {}
+    bar = _progress_bar(len(jobs)) if progress else None
     try:
-        for sc, name in iterator:
-            log, r, was_reused = run_one(sc, name, out / "runs" / sc.name / name)
-            reused += was_reused
-            if log is not None:
-                logs[(sc.name, name)] = log
-            rows.append(r)
+        for i, log, r, was_reused in runs(jobs, out, workers):
+            done[i] = (log, r, was_reused)
+            if bar is not None:
+                bar.update(1)
     except KeyboardInterrupt:
-        write_summary(rows, out)
-        provenance.write_json(out / "manifest.json", {**manifest, "interrupted_after_runs": len(rows)})
+        write_summary([done[i][1] for i in sorted(done)], out)
+        provenance.write_json(out / "manifest.json", {**manifest, "interrupted_after_runs": len(done)})
         raise
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = [done[i][1] for i in range(len(jobs))]
     write_summary(rows, out)
+    reused = sum(done[i][2] for i in done)
     provenance.write_json(out / "manifest.json", {**manifest, "reused_runs": reused, "set_aside": [str(p) for p in stale]})
     from experiments.plots.runs import comparison_figures
 
-    comparison_figures(logs, built, rows, out)
+    logs = {(sc.name, name): done[i][0] for i, (sc, name) in enumerate(jobs) if done[i][0] is not None}
+    draw = comparison_figures if figure_formats == ("png",) else functools.partial(comparison_figures, formats=figure_formats)
+    draw(logs, built, rows, out)
     return rows
+
+
+def _progress_bar(total: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="compare", unit="run")
 
 
 def write_summary(rows: list[dict], out: Path) -> None:
@@ -208,8 +289,13 @@ def main(args) -> int:
         sources = [overrides.apply(scenarios.load(p).source, args.set).source for p in paths]
         names, quick = args.estimators or default_estimators(), args.quick
     out = Path(args.out)
+    chosen = {}  # --workers and --pdf, passed only when given (run_compare's defaults otherwise)
+    if getattr(args, "workers", None) is not None:
+        chosen["workers"] = args.workers
+    if getattr(args, "pdf", False):
+        chosen["figure_formats"] = ("png", "pdf")
     rows = run_compare(sources, names, out, quick=quick, seed=args.seed, progress=not args.no_progress,
-                       argv=["visloss", *sys.argv[1:]], measurement=None if args.replay else args.measurement)
+                       argv=["visloss", *sys.argv[1:]], measurement=None if args.replay else args.measurement, **chosen)
     print(format_table(rows))
     stored = provenance.read_json(out / "manifest.json") if (out / "manifest.json").is_file() else {}
     if stored.get("reused_runs"):

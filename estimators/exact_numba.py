@@ -1,0 +1,121 @@
+"""``exact-numba``: the stable closed form of :mod:`estimators.exact` as one compiled loop over samples.
+
+An optional extra (``pip install "visloss[fast]"``): registered only where numba
+is installed; numpy's ``exact`` stays the default and the reference.
+
+Why a compiled loop: numpy runs the one-period map as ~13 passes over
+``(9, B)`` arrays and cannot fuse them (about 5e7 point-steps/s on 2 cores);
+one ``prange`` loop over samples computes each sample's coefficients once,
+in registers, and writes the result in the same pass. The coefficients are
+the very function of the numpy estimator
+(:func:`estimators.exact.flow_coefficients`, compiled here with ``math``'s
+sine and cosine), and the per-point map repeats :func:`estimators.exact._apply_map`
+operation for operation, so both give the same numbers (tested to 1e-15
+absolute; bit for bit observed where numpy's sine is libm's).
+
+Checks kept, fused into the loop: the depth screen of
+:func:`estimators.exact.check_depth_within_period` flags a sample that it
+cannot clear (the numpy decision then runs on those samples alone), and a
+result that is not finite with ``z > 0`` is reported by
+:func:`estimators.base.check_result`, naming the sample.
+
+Compilation (~3 s) happens once per machine: ``cache=True`` stores the
+machine code beside this module (or in numba's user cache directory), so a
+new process loads it in a fraction of a second. Below ``SERIAL_BELOW``
+samples the same loop runs compiled without threads (no thread-pool
+wake-up); one sample takes ``exact``'s path on Python floats, the same
+operations in the same order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from estimators.base import Estimator, check_result
+from estimators.exact import check_depth_within_period, exact_flow_single, flow_coefficients, sinc_scalar
+
+#: Batches smaller than this run the single-threaded build of the loop.
+SERIAL_BELOW = 512
+SUSPECT, BAD = 1, 2  # per-sample flags: the depth screen could not clear it / its result left the domain
+
+_sin = numba.njit(cache=True)(lambda u: math.sin(u))
+_cos = numba.njit(cache=True)(lambda u: math.cos(u))
+_sinc = numba.njit(cache=True)(sinc_scalar)
+_coefficients = numba.njit(cache=True, error_model="numpy")(flow_coefficients)
+
+
+def _flow_loop(psi, qdot, theta, dt, Dx, Cx, Cy, f, out, flags):
+    """:func:`estimators.exact.exact_flow` for samples ``b`` in a ``prange``; ``flags[b]`` gets SUSPECT | BAD."""
+    B, n3 = psi.shape
+    n = n3 // 3
+    per_q, per_th, per_dt = qdot.shape[0] == B, theta.shape[0] == B, dt.shape[0] == B
+    for b in numba.prange(B):
+        q = b if per_q else 0
+        v, w, p = qdot[q, 0], qdot[q, 1], qdot[q, 2]
+        th = theta[b if per_th else 0]
+        T = dt[b if per_dt else 0]
+        ca, sa, bz, by, A, gnorm = _coefficients(v, w, p, th, T, Dx, Cx, Cy, _sin, _cos, _sinc)
+        absA = abs(A)
+        # depth screen, as in exact._apply_map: z1 > k0 + z (k1 + k2 |Y|)
+        k0 = (abs(v) + abs(w) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * T)) * T
+        k2, k1 = absA * T / f, absA * T - 1.0
+        sa_f, saf, fby = sa / f, sa * f, f * by
+        flag = 0
+        for i in range(n):
+            X, Y, z = psi[b, 2 * i], psi[b, 2 * i + 1], psi[b, 2 * n + i]
+            z1 = (Y * sa_f + ca) * z + bz  # z1 = z (ca + sa Y / f) + bz
+            if z1 <= (abs(Y) * k2 + k1) * z + k0:
+                flag |= SUSPECT
+            Y1 = ((Y * ca - saf) * z + fby) / z1  # Y1 = f y1 / z1
+            X1 = X * z / z1  # X z is invariant over the period
+            if not (z1 > 0.0 and math.isfinite(z1) and math.isfinite(X1) and math.isfinite(Y1)):
+                flag |= BAD
+            out[b, 2 * i], out[b, 2 * i + 1], out[b, 2 * n + i] = X1, Y1, z1
+        flags[b] = flag
+
+
+_loop_threads = numba.njit(parallel=True, cache=True, error_model="numpy")(_flow_loop)
+_loop_serial = numba.njit(cache=True, error_model="numpy")(_flow_loop)
+
+
+def exact_flow_compiled(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray:
+    """:func:`estimators.exact.exact_flow` (same arguments, same checks and errors), compiled."""
+    psi, qdot, theta, dt = (np.ascontiguousarray(x, dtype=np.float64) for x in (psi, qdot, theta, dt))
+    B = psi.shape[0]
+    out = np.empty_like(psi)
+    flags = np.empty(B, dtype=np.uint8)
+    loop = _loop_serial if B < SERIAL_BELOW else _loop_threads
+    loop(psi, qdot, theta, dt, float(Dx), float(Cx), float(Cy), float(f), out, flags)
+    if flags.any():
+        suspect = np.flatnonzero(flags & SUSPECT)
+        if suspect.size:
+            check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, suspect)
+        if (flags & BAD).any():
+            check_result(out, psi, qdot, theta, dt)
+    return out
+
+
+class ExactNumbaEstimator(Estimator):
+    """The exact flow of ``exact``, compiled by numba into one threaded loop; same bits as ``exact``."""
+
+    name = "exact-numba"
+    order = None
+    exact = True
+    batched = True
+    differentiable = False
+    provides_covariance = False
+    result_checked = True  # the loop checks every result (finite, z > 0) as it writes it
+    # One sample: exact's path on Python floats (~9 us; a numba call with its array checks costs ~20 us),
+    # the same operations in the same order (math's sine against the loop's libm call: an ulp at most).
+    single_sample_path = True
+
+    def _propagate_one(self, psi, qdot, theta, dt):
+        g = self.geometry
+        return exact_flow_single(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f)
+
+    def _propagate(self, psi, qdot, theta, dt):
+        g = self.geometry
+        return exact_flow_compiled(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f)
