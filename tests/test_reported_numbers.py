@@ -753,3 +753,36 @@ def test_git_state(tmp_path, monkeypatch):
     assert provenance.git_state() == {"commit": commit, "dirty": False}
     (repo / "tracked.txt").write_text("two\n")
     assert provenance.git_state() == {"commit": commit, "dirty": True}
+
+
+# -- the smoothness counters by hand, at their edges ---------------------------------------------------------
+
+@pytest.mark.parametrize("x, expected", [
+    ([0.0, 0.1, 0.0], 1),                      # +.1 then -.1: one flip
+    ([0.0, 0.1, 0.2], 0),                      # same sign: none
+    ([0.0, 0.1, 0.1, 0.0], 0),                 # a zero increment between them breaks the pair
+    ([0.0, 0.05, 0.0], 0),                     # exactly the threshold is not above it
+    ([0.0, 0.0500001, 0.0], 1),                # just above it counts
+    ([0.0, 0.2, 0.16, 0.3], 0),                # the middle increment (-0.04) is under the threshold
+    ([0.0, 0.2, 0.0, 0.2, 0.0, 0.2], 4),      # every consecutive pair, the first and the last included
+    ([1.0], 0), ([1.0, 2.0], 0), ([], 0),      # too short to flip
+])
+def test_flips_by_hand(x, expected):
+    assert metrics.flips(np.array(x, dtype=float)) == expected == hand_flips(x)
+
+
+def test_flips_threshold_is_a_parameter_checked_by_name():
+    x = np.array([0.0, 0.02, 0.0])
+    assert metrics.flips(x, threshold=0.01) == 1 and metrics.flips(x, threshold=0.02) == 0 and metrics.flips(x, 0.0) == 1
+    with pytest.raises(ValueError, match=r"^threshold must be >= 0, got threshold = -0\.1"):
+        metrics.flips(x, threshold=-0.1)
+
+
+def test_command_smoothness_reads_each_column():
+    q = np.zeros((6, 3))
+    q[:, 0] = [0.0, 1.0, 0.0, 1.0, 0.0, 1.0]  # v flips, and is not counted
+    q[:, 1] = [0.0, 0.1, 0.0, 0.0, 0.0, 0.0]  # one omega flip, total variation 0.2
+    q[:, 2] = [0.0, 0.2, 0.0, 0.2, 0.0, 0.0]  # three varpi flips
+    m = metrics.command_smoothness(q)
+    assert m == {"omega_flips": 1, "varpi_flips": 3, "omega_total_variation": pytest.approx(0.2, abs=1e-15)}
+    assert isinstance(m["omega_flips"], int) and isinstance(m["omega_total_variation"], float)

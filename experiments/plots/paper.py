@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from experiments.plots.maps import draw_map
 from experiments.plots.style import pyplot
 from experiments.sim.metrics import estimation_errors, loss_windows
 
@@ -21,8 +22,6 @@ def _shade(ax, log, T: float) -> None:
 
 def _map_panel(ax, log, scenario) -> None:
     from matplotlib.lines import Line2D
-
-    from experiments.plots.runs import draw_map
 
     draw_map(ax, scenario)
     pose = log["pose"]
@@ -49,8 +48,8 @@ def _map_panel(ax, log, scenario) -> None:
 def paper_figure(log, scenario, title: str | None = None):
     """Fig. 3 / Fig. 6 layout of one run (module docstring)."""
     plt = pyplot()
-    fig = plt.figure(figsize=(13, 7.5))
-    grid = fig.add_gridspec(3, 2, width_ratios=(1.1, 1.0), hspace=0.35)
+    fig = plt.figure(figsize=(13, 7.5), layout="constrained")  # a twin axis: tight_layout cannot place it
+    grid = fig.add_gridspec(3, 2, width_ratios=(1.1, 1.0))
     _map_panel(fig.add_subplot(grid[:, 0]), log, scenario)
     t, T = log["t"], scenario.sample_period
     ax_v, ax_mu, ax_e = (fig.add_subplot(grid[i, 1]) for i in range(3))

@@ -6,49 +6,17 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.plots.maps import draw_map
+from experiments.plots.paper import paper_figure
 from experiments.plots.style import estimator_color, pyplot as _pyplot, save_figure
 from experiments.sim.metrics import estimation_errors, loss_windows
 from experiments.sim.runlog import RunLog
 from experiments.sim.scenario import Scenario
-from robot.sim.world import CircularObstacle, Wall
 
 
 def _shade_losses(ax, log: RunLog, T: float) -> None:
     for start, length in loss_windows(log["visible"]):
         ax.axvspan(start * T, (start + length) * T, color="0.85", zorder=0, lw=0)
-
-
-def draw_map(ax, scenario: Scenario, envelopes: bool = True) -> None:
-    """Obstacles (with the envelopes ``xi_-``, ``xi_0``, ``xi_+``) and the landmark, in the floor plane."""
-    env = scenario.control.collision
-    r = scenario.limits.radius
-    for ob in scenario.world.obstacles:
-        if isinstance(ob, Wall):
-            (x0, y0), (x1, y1) = ob.start, ob.end
-            ax.plot([x0, x1], [y0, y1], color="k", lw=3, solid_capstyle="butt")
-            if envelopes:
-                d = np.array([x1 - x0, y1 - y0]) / np.hypot(x1 - x0, y1 - y0)
-                nrm = np.array([-d[1], d[0]])
-                t = np.linspace(0, 2 * np.pi, 120)
-                for dist, style in ((env.minus, ":"), (env.zero, "--"), (env.plus, ":")):
-                    rr = dist + r  # envelopes of the robot's centre
-                    a, b = np.array([x0, y0]), np.array([x1, y1])
-                    side = [a + rr * nrm, b + rr * nrm]
-                    other = [b - rr * nrm, a - rr * nrm]
-                    ang = np.arctan2(nrm[1], nrm[0])
-                    capb = b[:, None] + rr * np.array([np.cos(ang - t / 2), np.sin(ang - t / 2)])
-                    capa = a[:, None] + rr * np.array([np.cos(ang + np.pi - t / 2), np.sin(ang + np.pi - t / 2)])
-                    pts = np.column_stack([np.array(side).T, capb, np.array(other).T, capa, side[0][:, None]])
-                    ax.plot(*pts, style, color="tab:red", lw=0.8)
-        elif isinstance(ob, CircularObstacle):
-            ax.add_patch(__import__("matplotlib.patches", fromlist=["Circle"]).Circle(ob.center, ob.radius, color="0.3"))
-            if envelopes:
-                for dist, style in ((env.minus, ":"), (env.zero, "--"), (env.plus, ":")):
-                    t = np.linspace(0, 2 * np.pi, 120)
-                    rr = ob.radius + dist + r
-                    ax.plot(ob.center[0] + rr * np.cos(t), ob.center[1] + rr * np.sin(t), style, color="tab:red", lw=0.8)
-    pts = scenario.landmark.points
-    ax.plot(pts[:, 0], pts[:, 1], "s", color="tab:green", ms=4, label="landmark")
 
 
 def trajectory_figure(log: RunLog, scenario: Scenario, ax=None, label: str | None = None, every: int = 40,
@@ -139,7 +107,8 @@ def estimation_error_figure(log: RunLog, scenario: Scenario):
 
 #: The figures of ``visloss run``: file stem -> drawing function of ``(log, scenario)``.
 RUN_FIGURES = {"trajectory": lambda log, sc: trajectory_figure(log, sc), "image_plane": image_plane_figure,
-               "velocities": velocities_figure, "risk": risk_figure, "estimation_error": estimation_error_figure}
+               "velocities": velocities_figure, "risk": risk_figure, "estimation_error": estimation_error_figure,
+               "paper_layout": lambda log, sc: paper_figure(log, sc)}
 
 
 def run_figures(log: RunLog, scenario: Scenario, out: Path) -> list[Path]:
@@ -159,8 +128,8 @@ COMPARISON_DPI = 100
 def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dict], out: Path,
                        formats: tuple[str, ...] = ("png",)) -> list[Path]:
     """Per scenario: every estimator's ``||s - s~||`` over time (log scale, losses shaded) and trajectories
-    on one map; and one bar chart of RMS error and time per step. PNG by default; ``"pdf"`` in ``formats`` too."""
-    plt = _pyplot()
+    on one map; the exact estimator's run in the layout of the paper's Figs. 3 and 6; and one bar chart of RMS
+    error and time per step. PNG by default; ``"pdf"`` in ``formats`` too."""
     out = Path(out)
     paths = []
 
@@ -169,33 +138,101 @@ def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dic
 
     for sc in scenario_list:
         runs = [(name, log) for (scn, name), log in logs.items() if scn == sc.name]
-        if not runs:
-            continue
-        px = sc.camera.camera.pixels_per_unit
-        fig, ax = plt.subplots(figsize=(9.5, 4.5))
-        _shade_losses(ax, runs[0][1], sc.sample_period)
-        for name, log in runs:
-            s_err, _ = estimation_errors(log, px)
-            lost = ~log["visible"].all(axis=1)
-            ax.semilogy(log["t"], np.where(lost, np.maximum(s_err, 1e-16), np.nan), lw=1.2, label=name,
-                        color=estimator_color(name))
-        ax.set_xlabel("t [s] (shaded: image not fully available)")
-        ax.set_ylabel("||s - s~|| [px] while lost")
-        ax.set_title(f"{sc.name}: reconstruction error of every estimator")
-        ax.grid(True, which="major", alpha=0.3)
-        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-        save(fig, f"errors_{sc.name}")
-
-        fig, ax = plt.subplots(figsize=(8, 5))
-        draw_map(ax, sc)
-        for name, log in runs:
-            trajectory_figure(log, sc, ax=ax, label=name, every=10**9, legend=False)
-        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the map: no search for a spot
-        ax.set_title(f"{sc.name}: trajectories")
-        save(fig, f"trajectories_{sc.name}")
+        if runs:
+            save(_errors_figure(runs, sc), f"errors_{sc.name}")
+            save(_trajectories_figure(runs, sc), f"trajectories_{sc.name}")
+            if "exact" in dict(runs):
+                save(paper_figure(dict(runs)["exact"], sc), f"paper_layout_{sc.name}")
 
     save(_bars_figure(rows), "bars")
     return paths
+
+
+def coinciding(curves: dict[str, np.ndarray], rtol: float, atol: float) -> list[list[str]]:
+    """Names grouped by curves that agree (over their common length, within ``atol + rtol |a|`` at every
+    sample): the lines one sees on a figure, each listing the estimators it stands for."""
+    groups: list[list[str]] = []
+    order = sorted(curves, key=lambda n: n != "exact")  # the closed form, if there, stands for its group
+    for name in order:
+        c = curves[name]
+        for g in groups:
+            ref = curves[g[0]]
+            m = min(len(ref), len(c))
+            a, b = np.asarray(ref[:m], dtype=float), np.asarray(c[:m], dtype=float)
+            both = np.isfinite(a) & np.isfinite(b)
+            if m and len(ref) == len(c) and np.array_equal(np.isfinite(a), np.isfinite(b)) and \
+                    np.all(np.abs(a[both] - b[both]) <= atol + rtol * np.abs(a[both])):
+                g.append(name)
+                break
+        else:
+            groups.append([name])
+    return groups
+
+
+def _errors_figure(runs: list, sc: Scenario):
+    """Every estimator's ``||s - s~||`` while lost; estimators whose curves coincide within 1 % share one line
+    and one legend entry (the point: whether the method matters at all), aborted runs end in a cross."""
+    plt = _pyplot()
+    px = sc.camera.camera.pixels_per_unit
+    curves = {}
+    for name, log in runs:
+        s_err, _ = estimation_errors(log, px)
+        curves[name] = np.where(~log["visible"].all(axis=1), np.maximum(s_err, 1e-16), np.nan)
+    by = dict(runs)
+    fig, ax = plt.subplots(figsize=(9.5, 4.5))
+    _shade_losses(ax, runs[0][1], sc.sample_period)
+    groups = coinciding(curves, rtol=0.01, atol=1e-14)
+    for g in groups:
+        log = by[g[0]]
+        label = ", ".join(g) if len(g) < 5 else f"{', '.join(g[:3])} and {len(g) - 3} more"
+        ended = [n for n in g if by[n].aborted]
+        if ended:
+            label += f" (aborted at t = {by[ended[0]]['t'][-1]:.1f} s)"
+            ax.plot(by[ended[0]]["t"][-1], np.nanmax(curves[ended[0]][-20:]), "x", ms=9, mew=2,
+                    color=estimator_color(g[0]))
+        ax.semilogy(log["t"], curves[g[0]], lw=1.3 if len(g) == 1 else 2.2, label=label, color=estimator_color(g[0]))
+    if len(groups) < len(runs):
+        ax.text(0.01, 0.02, f"{len(runs)} estimators, {len(groups)} distinct curves: those on one line coincide within 1 %"
+                + (" (the sensors' errors, not the method, set the error)" if len(max(groups, key=len)) > len(runs) / 2 else ""),
+                transform=ax.transAxes, fontsize=8)
+    ax.set_xlabel("t [s] (shaded: image not fully available)")
+    ax.set_ylabel("||s - s~|| [px] while lost")
+    ax.set_title(f"{sc.name}: reconstruction error of every estimator")
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    return fig
+
+
+def _trajectories_figure(runs: list, sc: Scenario):
+    """Every estimator's path on one map; paths within 1 cm of each other share one line and one legend
+    entry; the stretches driven without the full image are drawn thick in the path's colour."""
+    from matplotlib.lines import Line2D
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8.5, 5))
+    draw_map(ax, sc)
+    by = dict(runs)
+    handles = []
+    for g in coinciding({n: log["pose"][:, :2].ravel() for n, log in runs}, rtol=0.0, atol=0.01):
+        log, color = by[g[0]], estimator_color(g[0])
+        pose = log["pose"]
+        ax.plot(pose[:, 0], pose[:, 1], lw=1.3, color=color)
+        lost = np.where(~log["visible"].all(axis=1)[:, None], pose[:, :2], np.nan)
+        ax.plot(lost[:, 0], lost[:, 1], lw=4.5, alpha=0.35, color=color)
+        handles.append(Line2D([], [], color=color, lw=1.3, label=", ".join(g) if len(g) < 5 else
+                              f"{', '.join(g[:3])} and {len(g) - 3} more"))
+    ax.plot(*sc.goal_pose[:2], "*", color="k", ms=11)
+    handles += [Line2D([], [], color="0.5", lw=4.5, alpha=0.35, label="thick: image not fully available"),
+                Line2D([], [], color="tab:red", ls=":", lw=0.8, label="xi_-, xi_+ (robot centre)"),
+                Line2D([], [], color="tab:red", ls="--", lw=0.8, label="xi_0"),
+                Line2D([], [], color="tab:green", marker="s", ls="", label="landmark"),
+                Line2D([], [], color="k", marker="*", ms=10, ls="", label="goal")]
+    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the map
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{sc.name}: trajectories (paths within 1 cm of each other share a line)")
+    return fig
 
 
 def _bars_figure(rows: list[dict]):

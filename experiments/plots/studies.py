@@ -144,7 +144,7 @@ def ablation_figure(runs: dict, rows: list[dict]):
 
     A path that collides ends in a cross, one whose task is lost in a circle; the legend gives each outcome.
     """
-    from experiments.plots.runs import draw_map
+    from experiments.plots.maps import draw_map
 
     plt = pyplot()
     fig, axes = plt.subplots(1, len(runs), figsize=(6 * len(runs), 5.2), squeeze=False)

@@ -19,7 +19,8 @@ def save_figure(fig, out: Path, stem: str, dpi: int = 120, formats: tuple[str, .
     """Write ``stem.<ext>`` for each of ``formats`` into ``out`` and close the figure; returns the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:  # a figure laid out by its own engine (constrained) keeps it
+        fig.tight_layout()
     paths = []
     for ext in formats:
         paths.append(out / f"{stem}.{ext}")
