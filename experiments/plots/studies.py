@@ -65,24 +65,32 @@ def sources_figure(rows: list[dict], duration: float):
     ax.set_ylabel(f"RMS ||s - s~|| over a {duration:.0f} s loss [px]")
     ax.set_title("Contribution of each error source, one at a time (exp-like motion)")
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=7, ncol=3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, never over them
     return fig
 
 
 def sensitivity_figure(t: np.ndarray, contributions: dict[str, np.ndarray], scenario: str):
     """First-order contribution of each error source: ranked at the loss's end (bars), and against time (lines).
 
-    A source has the same colour in both panels (tab10, by its place in ``contributions``)."""
-    colors = {k: f"C{i % 10}" for i, k in enumerate(contributions)}
+    A source has the same colour in both panels (the ``Dark2`` and ``Set1`` palettes: not the estimators'
+    tab10 colours, since these are sources, not estimators). The time axis starts three decades below the
+    largest contribution: a source that starts at exactly 0 would otherwise pull it down to round-off."""
+    from matplotlib import colormaps
+
+    palette = [colormaps["Dark2"](i) for i in range(8)] + [colormaps["Set1"](i) for i in range(9)]
+    colors = {k: palette[i % len(palette)] for i, k in enumerate(contributions)}
     final = {k: float(v[-1]) for k, v in contributions.items()}
     ranking = sorted(final, key=final.get, reverse=True)
     fig, axes = pyplot().subplots(1, 2, figsize=(11, 4.2))
     axes[0].barh(ranking[::-1], [max(final[k], _FLOOR) for k in ranking[::-1]], color=[colors[k] for k in ranking[::-1]])
-    axes[0].set_xscale("log")
     axes[0].set_xlabel(f"predicted ||s - s~|| after {t[-1]:.1f} s of loss [px]")
+    axes[0].grid(True, axis="x", alpha=0.3)
     axes[0].set_title(f"{scenario}: error sources, ranked (first order)")
     for k in ranking:
         axes[1].semilogy(t, np.maximum(contributions[k], _FLOOR), label=k, color=colors[k])
+    top = max(float(np.max(v)) for v in contributions.values()) if contributions else 1.0
+    if top > 0:
+        axes[1].set_ylim(bottom=top * 1e-3)
     axes[1].set_xlabel("time since the loss began [s]")
     axes[1].set_ylabel("contribution to ||s - s~|| [px]")
     axes[1].grid(True, which="both", alpha=0.3)
