@@ -1085,3 +1085,68 @@ def test_a_worker_killed_mid_task_is_replaced_and_the_sweep_completes(tmp_path):
     assert (stats.computed, stats.runs) == (1, 1)
     (cell,) = sweep.plan(ONE)
     assert sweep.cell_is_complete(tmp_path / "out", cell) and [r["seed"] for r in read_cells(tmp_path / "out")] == [0]
+
+
+# --- the checksum and the statuses, pinned ---------------------------------------------------------------
+
+def test_the_checksum_is_sha256_of_the_rows_as_canonical_json():
+    rows = [{"b": 1.5, "a": "x", "c": None, "d": True, "e": float("nan")}, {"b": -0.0, "a": "y", "c": 2, "d": False,
+                                                                           "e": 1e-300}]
+    t = pa.Table.from_pylist(rows)
+    # written out by hand: sorted keys, no spaces, NaN as JSON's NaN token, floats by repr
+    text = ('[{"a":"x","b":1.5,"c":null,"d":true,"e":NaN},'
+            '{"a":"y","b":-0.0,"c":2,"d":false,"e":1e-300}]')
+    assert sweep.data_sha256(t) == hashlib.sha256(text.encode()).hexdigest()
+    shuffled = pa.Table.from_pylist([{k: r[k] for k in ("e", "d", "c", "b", "a")} for r in rows])
+    assert sweep.data_sha256(shuffled) == sweep.data_sha256(t)  # the column order does not matter
+    assert sweep.data_sha256(pa.Table.from_pylist(rows[::-1])) != sweep.data_sha256(t)  # the row order does
+
+
+def test_each_status_by_name(tmp_path):
+    (c,) = sweep.plan(spec(seeds=2, runs_per_task=2, estimators=["exact"], grid=None))
+    path = tmp_path / "cells" / f"{c.key}.parquet"
+    assert sweep.cell_status(tmp_path, c) == "missing"
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"not parquet")
+    assert sweep.cell_status(tmp_path, c) == "unreadable"
+    rows = fake_rows(c)
+    sha = sweep.data_sha256(pa.Table.from_pylist(rows)).encode()
+    write_raw(path, rows, {b"visloss_cell": b"another", b"visloss_rows": b"2", b"visloss_sha256": sha})
+    assert sweep.cell_status(tmp_path, c) == "foreign"
+    write_raw(path, rows, {b"visloss_cell": c.key.encode(), b"visloss_sha256": sha})  # no row count
+    assert sweep.cell_status(tmp_path, c) == "rows"
+    write_raw(path, rows[:1], {b"visloss_cell": c.key.encode(), b"visloss_rows": b"1",
+                               b"visloss_sha256": sweep.data_sha256(pa.Table.from_pylist(rows[:1])).encode()})
+    assert sweep.cell_status(tmp_path, c) == "rows"  # its own count, one seed short
+    write_raw(path, rows, {b"visloss_cell": c.key.encode(), b"visloss_rows": b"2", b"visloss_sha256": sha})
+    assert sweep.cell_status(tmp_path, c) == "ok"
+    assert set(sweep.PROBLEMS) == {"missing", "unreadable", "foreign", "rows", "checksum"}
+    t = pq.read_table(sweep.write_cell(tmp_path, c, rows))
+    assert t.schema.metadata[b"visloss_sha256"] == sweep.data_sha256(t).encode()  # written with the file's own data
+    assert t.schema.metadata[b"visloss_rows"] == b"2" and t.schema.metadata[b"visloss_cell"] == c.key.encode()
+
+
+def test_table_without_cells_reads_each_file_by_its_own_metadata(tmp_path):
+    a, b = sweep.plan(spec(seeds=1, estimators=["exact"]))[:2]
+    sweep.write_cell(tmp_path, a, fake_rows(a))
+    sweep.write_cell(tmp_path, b, fake_rows(b))
+    assert sorted(sweep.table(tmp_path)["cell"]) == sorted([a.key, b.key])
+    alter_one_float(tmp_path / "cells" / f"{b.key}.parquet")
+    assert sweep.table(tmp_path)["cell"].tolist() == [a.key]  # the altered file is left out
+    assert sweep.table(tmp_path, [b]).empty and sweep.table(tmp_path, [a])["cell"].tolist() == [a.key]
+    t = pq.read_table(tmp_path / "cells" / f"{a.key}.parquet")
+    write_raw(tmp_path / "cells" / f"{a.key}.parquet", t.to_pylist(), None)  # no metadata at all
+    assert sweep.table(tmp_path).empty
+
+
+def test_the_refusal_names_four_cells_then_says_there_are_more(tmp_path):
+    the_spec = {"name": "five", "scenario": "paper-sim", "estimators": ["exact"], "seeds": 6, "runs_per_task": 1}
+    write_fake_sweep(tmp_path, the_spec, lambda c, s: {})
+    cells = sweep.plan(the_spec)
+    for c in cells[:5]:
+        (tmp_path / "cells" / f"{c.key}.parquet").unlink()
+    with pytest.raises(sweep.SweepError) as info:
+        sweep.report(tmp_path)
+    msg = str(info.value)
+    assert msg.startswith("5 of 6 cells in ") and msg.count("(no file)") == 4 and "(no file); ...; rerun" in msg
+    assert all(c.key in msg for c in cells[:4]) and cells[4].key not in msg
