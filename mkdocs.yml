@@ -1,6 +1,6 @@
 # The docs site: `pip install -e ".[docs]"` then `mkdocs build --strict` (warnings are errors) or `mkdocs serve`.
 # docs/gen_pages.py generates the scenario and CLI references (from the code), the plugin tutorial's code (from
-# examples/), the results (from a `visloss compare` folder: VISLOSS_DOCS_RESULTS, or a quick compare it runs).
+# examples/), the results (from a `visloss compare` folder: VISLOSS_DOCS_RESULTS, or the compare it runs).
 site_name: visloss
 site_description: Visual features under total image loss (Folio & Cadenat, IROS 2008)
 repo_url: https://github.com/visloss/visloss

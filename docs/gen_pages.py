@@ -4,8 +4,8 @@
 - ``reference/cli.md`` from the command line's parser (:func:`experiments.cli.build_parser`);
 - ``plugin-example.md`` from the files of ``examples/visloss-midpoint``;
 - ``results.md`` from a ``visloss compare`` folder and a ``visloss study ablation`` folder: those named by
-  ``VISLOSS_DOCS_RESULTS`` and ``VISLOSS_DOCS_ABLATION``, or a quick compare and the ablation study run
-  here into a temporary folder;
+  ``VISLOSS_DOCS_RESULTS`` and ``VISLOSS_DOCS_ABLATION``, or the default compare and the ablation study
+  run here into a temporary folder;
 - ``changelog.md``, a copy of ``CHANGELOG.md``.
 """
 
@@ -125,5 +125,6 @@ write("reference/cli.md", cli_reference())
 write("plugin-example.md", plugin_page())
 write("changelog.md", (ROOT / "CHANGELOG.md").read_text())
 with tempfile.TemporaryDirectory() as tmp:
-    write("results.md", results_page(_folder("VISLOSS_DOCS_RESULTS", ["compare", "--quick"], Path(tmp)),
+    # the full comparison (not --quick: cut at 600 steps, no run would reach its goal)
+    write("results.md", results_page(_folder("VISLOSS_DOCS_RESULTS", ["compare"], Path(tmp)),
                                      _folder("VISLOSS_DOCS_ABLATION", ["study", "ablation"], Path(tmp))))
