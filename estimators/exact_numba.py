@@ -34,8 +34,8 @@ import math
 import numba
 import numpy as np
 
-from estimators.base import Estimator, check_result
-from estimators.exact import check_depth_within_period, exact_flow_single, flow_coefficients, sinc_scalar
+from estimators.base import check_result
+from estimators.exact import ExactEstimator, check_depth_within_period, flow_coefficients, sinc_scalar
 
 #: Batches smaller than this run the single-threaded build of the loop.
 SERIAL_BELOW = 512
@@ -98,23 +98,15 @@ def exact_flow_compiled(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray:
     return out
 
 
-class ExactNumbaEstimator(Estimator):
-    """The exact flow of ``exact``, compiled by numba into one threaded loop; same bits as ``exact``."""
+class ExactNumbaEstimator(ExactEstimator):
+    """The exact flow of ``exact``, compiled by numba into one threaded loop; same bits as ``exact``.
+
+    Everything but the batched kernel is ``exact``'s: its properties, and its single-sample path on
+    Python floats (~9 us; a numba call with its array checks costs ~20 us). The loop checks every result
+    (finite, ``z > 0``) as it writes it, as ``exact_flow`` does per block.
+    """
 
     name = "exact-numba"
-    order = None
-    exact = True
-    batched = True
-    differentiable = False
-    provides_covariance = False
-    result_checked = True  # the loop checks every result (finite, z > 0) as it writes it
-    # One sample: exact's path on Python floats (~9 us; a numba call with its array checks costs ~20 us),
-    # the same operations in the same order (math's sine against the loop's libm call: an ulp at most).
-    single_sample_path = True
-
-    def _propagate_one(self, psi, qdot, theta, dt):
-        g = self.geometry
-        return exact_flow_single(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f)
 
     def _propagate(self, psi, qdot, theta, dt):
         g = self.geometry

@@ -15,9 +15,10 @@ from experiments.plots.style import pyplot
 from experiments.sim.metrics import estimation_errors, loss_windows
 
 
-def _shade(ax, log, T: float) -> None:
+def shade_losses(ax, log, T: float) -> None:
+    """Shade the loss windows of ``log`` (steps of ``T`` seconds) behind a time axis, as every run figure does."""
     for a, L in loss_windows(log["visible"]):
-        ax.axvspan(a * T, (a + L) * T, color="0.88", zorder=0, lw=0)
+        ax.axvspan(a * T, (a + L) * T, color="0.85", zorder=0, lw=0)
 
 
 def _map_panel(ax, log, scenario) -> None:
@@ -67,7 +68,7 @@ def paper_figure(log, scenario, title: str | None = None):
     ax_e.set_title("(d) estimation errors", fontsize=9)
     ax_e.set_xlabel("t [s] (shaded: image not fully available)")
     for ax in (ax_v, ax_mu, ax_e):
-        _shade(ax, log, T)
+        shade_losses(ax, log, T)
         ax.grid(True, alpha=0.3)
         ax.set_xlim(t[0], t[-1])
     ax_v.legend(fontsize=7, ncol=3, loc="upper right")

@@ -7,16 +7,11 @@ from pathlib import Path
 import numpy as np
 
 from experiments.plots.maps import draw_map
-from experiments.plots.paper import paper_figure
+from experiments.plots.paper import paper_figure, shade_losses
 from experiments.plots.style import estimator_color, pyplot as _pyplot, save_figure
-from experiments.sim.metrics import estimation_errors, loss_windows
+from experiments.sim.metrics import estimation_errors
 from experiments.sim.runlog import RunLog
 from experiments.sim.scenario import Scenario
-
-
-def _shade_losses(ax, log: RunLog, T: float) -> None:
-    for start, length in loss_windows(log["visible"]):
-        ax.axvspan(start * T, (start + length) * T, color="0.85", zorder=0, lw=0)
 
 
 def trajectory_figure(log: RunLog, scenario: Scenario, ax=None, label: str | None = None, every: int = 40,
@@ -75,7 +70,7 @@ def velocities_figure(log: RunLog, scenario: Scenario):
         axes[j].plot(log["t"], log["q_cmd"][:, j], label="commanded")
         axes[j].plot(log["t"], log["q_applied"][:, j], "--", label="applied")
         axes[j].set_ylabel(f"{name} [{unit}]")
-        _shade_losses(axes[j], log, scenario.sample_period)
+        shade_losses(axes[j], log, scenario.sample_period)
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t [s]")
     return fig
@@ -86,7 +81,7 @@ def risk_figure(log: RunLog, scenario: Scenario):
     fig, ax = _pyplot().subplots(figsize=(7, 3))
     ax.plot(log["t"], log["mu_coll"], label="mu_coll")
     ax.plot(log["t"], log["mu_occ"], label="mu_occ")
-    _shade_losses(ax, log, scenario.sample_period)
+    shade_losses(ax, log, scenario.sample_period)
     ax.set_xlabel("t [s]")
     ax.set_ylim(-0.05, 1.05)
     ax.legend(fontsize=8)
@@ -100,7 +95,7 @@ def estimation_error_figure(log: RunLog, scenario: Scenario):
     for ax, err, lab in ((axes[0], s_err, "||s - s~|| [px]"), (axes[1], z_err, "||z - z~|| [m]")):
         ax.semilogy(log["t"], np.maximum(err, 1e-17))
         ax.set_ylabel(lab)
-        _shade_losses(ax, log, scenario.sample_period)
+        shade_losses(ax, log, scenario.sample_period)
     axes[-1].set_xlabel("t [s] (shaded: image not fully available)")
     return fig
 
@@ -180,7 +175,7 @@ def _errors_figure(runs: list, sc: Scenario):
         curves[name] = np.where(~log["visible"].all(axis=1), np.maximum(s_err, 1e-16), np.nan)
     by = dict(runs)
     fig, ax = plt.subplots(figsize=(9.5, 4.5))
-    _shade_losses(ax, runs[0][1], sc.sample_period)
+    shade_losses(ax, runs[0][1], sc.sample_period)
     groups = coinciding(curves, rtol=0.01, atol=1e-14)
     for g in groups:
         log = by[g[0]]

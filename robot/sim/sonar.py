@@ -58,11 +58,12 @@ class SonarRing:
     max_range: float = 3.0
     noise_std: float = 0.0
     cluster: float = 0.15
-    join: float = 0.3
-    switch_margin: float = 0.1
-    memory_steps: int = 10
-    spread: float = 0.05
-    tau_alpha: float = 0.3
+    # the obstacle tracking's parameters, flat so that [sonar] names them; defaults are TrackerParams'
+    join: float = TrackerParams.join
+    switch_margin: float = TrackerParams.switch_margin
+    memory_steps: int = TrackerParams.memory_steps
+    spread: float = TrackerParams.spread
+    tau_alpha: float = TrackerParams.tau_alpha
 
     def __post_init__(self) -> None:
         reject_boolean_fields(self)
