@@ -177,6 +177,19 @@ def screen_single_sample(psi, qdot, theta, dt):
     return lst, q, theta, dt
 
 
+def single_sample_arrays(psi, qdot, theta, dt) -> bool:
+    """Whether one sample has the types a compiled single-sample path takes as they are.
+
+    ``psi`` ``(3n,)`` and ``qdot`` ``(3,)`` C-contiguous float64 arrays, ``theta`` and ``dt`` floats
+    (``numpy.float64`` included, booleans not). Values are not looked at: the compiled path checks them.
+    """
+    return (
+        type(psi) is np.ndarray and psi.ndim == 1 and psi.dtype == np.float64 and psi.flags.c_contiguous
+        and type(qdot) is np.ndarray and qdot.shape == (3,) and qdot.dtype == np.float64 and qdot.flags.c_contiguous
+        and isinstance(theta, float) and isinstance(dt, float)
+    )
+
+
 def raise_if_depth_crossing(psi, qdot, theta, dt, geometry: RobotGeometry, f: float, cause: Exception) -> None:
     """After a solver failure: if the true depth of some point reaches 0 within the period, report that.
 

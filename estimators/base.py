@@ -29,7 +29,7 @@ To implement a new estimator
    it is called once per sample with ``B = 1``. The public ``propagate``
    checks inputs and results around it; never override ``propagate`` itself
    (a fast path for one sample is the ``_propagate_one`` hook, with
-   ``single_sample_path = True``).
+   ``single_sample_path = True`` or ``"arrays"``).
 3. Optionally accept options as keyword arguments in ``__init__`` (call
    ``super().__init__(geometry=..., f=...)`` first), and validate them with
    errors that name the option (``estimators._checks`` has the checks).
@@ -67,7 +67,7 @@ import numpy as np
 
 from estimators._checks import (  # noqa: F401  (re-exported: the checks an implementation may call)
     DepthCrossingError, check_covariance, check_inputs, check_result, in_domain, raise_if_depth_crossing, row,
-    scalar, screen_single_sample,
+    scalar, screen_single_sample, single_sample_arrays,
 )
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
 
@@ -150,8 +150,10 @@ class Estimator:
     #: True for a filter that estimates the depths from the features itself (given none while the
     #: landmark is seen, it starts from a guess and learns them).
     learns_depth: ClassVar[bool] = False
-    #: True when :meth:`_propagate_one` gives a fast path for one well-formed sample on Python floats.
-    single_sample_path: ClassVar[bool] = False
+    #: How :meth:`_propagate_one` takes one sample, if it gives a fast path: ``True`` for a screened sample
+    #: as Python floats, ``"arrays"`` for contiguous float64 arrays screened for type only (the hook then
+    #: answers ``None`` unless inputs and result are finite with ``z > 0`` and ``dt > 0``).
+    single_sample_path: ClassVar[bool | str] = False
 
     def __init__(
         self,
@@ -206,7 +208,12 @@ class Estimator:
         Raises ``ValueError`` naming the parameter for bad input, and
         :class:`DepthCrossingError` if a depth reaches 0 within the period.
         """
-        if self.single_sample_path:
+        if self.single_sample_path == "arrays":
+            if single_sample_arrays(psi, qdot, theta, dt):
+                out = self._propagate_one(psi, qdot, float(theta), float(dt))
+                if out is not None:
+                    return out
+        elif self.single_sample_path:
             args = screen_single_sample(psi, qdot, theta, dt)
             if args is not None:
                 out = self._propagate_one(*args)
@@ -232,10 +239,14 @@ class Estimator:
     def _propagate(self, psi: np.ndarray, qdot: np.ndarray, theta: np.ndarray, dt: np.ndarray) -> np.ndarray:
         raise NotImplementedError(f"{type(self).__name__} must implement _propagate")
 
-    def _propagate_one(self, psi: list, qdot: list, theta: float, dt: float) -> list | None:
-        """Optional fast path (``single_sample_path = True``): one screened sample as Python floats.
+    def _propagate_one(self, psi, qdot, theta: float, dt: float):
+        """Optional fast path for one sample (see ``single_sample_path``).
 
-        Returns the propagated ``psi`` as a list, or ``None`` to take the checked array path.
+        With ``single_sample_path = True``: ``psi`` and ``qdot`` are lists of finite Python floats
+        (``z > 0``, ``dt > 0``); returns the propagated ``psi`` as a list. With ``"arrays"``: ``psi``
+        ``(3n,)`` and ``qdot`` ``(3,)`` are C-contiguous float64 arrays, not yet checked for finiteness;
+        returns a new array that the caller may keep. Either returns ``None`` to take the checked array
+        path, which reports what is wrong.
         """
         return None
 

@@ -23,8 +23,8 @@ Compilation (~3 s) happens once per machine: ``cache=True`` stores the
 machine code beside this module (or in numba's user cache directory), so a
 new process loads it in a fraction of a second. Below ``SERIAL_BELOW``
 samples the same loop runs compiled without threads (no thread-pool
-wake-up); one sample takes ``exact``'s path on Python floats, the same
-operations in the same order.
+wake-up); one sample takes a compiled copy of ``exact``'s path on Python
+floats, the same operations in the same order.
 """
 
 from __future__ import annotations
@@ -47,38 +47,88 @@ _sinc = numba.njit(cache=True)(sinc_scalar)
 _coefficients = numba.njit(cache=True, error_model="numpy")(flow_coefficients)
 
 
-def _flow_loop(psi, qdot, theta, dt, Dx, Cx, Cy, f, out, flags):
-    """:func:`estimators.exact.exact_flow` for samples ``b`` in a ``prange``; ``flags[b]`` gets SUSPECT | BAD."""
-    B, n3 = psi.shape
-    n = n3 // 3
-    per_q, per_th, per_dt = qdot.shape[0] == B, theta.shape[0] == B, dt.shape[0] == B
+@numba.njit(cache=True, error_model="numpy")
+def _flow_sample(b, v, w, p, th, T, psi, Dx, Cx, Cy, f, out):
+    """:func:`estimators.exact.exact_flow` for sample ``b`` (``v, w, p``, ``th``, ``T``: its velocities,
+    pan angle and period) written into ``out[b]``; returns its flags, SUSPECT | BAD."""
+    n = psi.shape[1] // 3
+    ca, sa, bz, by, A, gnorm = _coefficients(v, w, p, th, T, Dx, Cx, Cy, _sin, _cos, _sinc)
+    absA = abs(A)
+    # depth screen, as in exact._apply_map: z1 > k0 + z (k1 + k2 |Y|)
+    k0 = (abs(v) + abs(w) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * T)) * T
+    k2, k1 = absA * T / f, absA * T - 1.0
+    sa_f, saf, fby = sa / f, sa * f, f * by
+    flag = 0
+    for i in range(n):
+        X, Y, z = psi[b, 2 * i], psi[b, 2 * i + 1], psi[b, 2 * n + i]
+        z1 = (Y * sa_f + ca) * z + bz  # z1 = z (ca + sa Y / f) + bz
+        if z1 <= (abs(Y) * k2 + k1) * z + k0:
+            flag |= SUSPECT
+        Y1 = ((Y * ca - saf) * z + fby) / z1  # Y1 = f y1 / z1
+        X1 = X * z / z1  # X z is invariant over the period
+        if not (z1 > 0.0 and math.isfinite(z1) and math.isfinite(X1) and math.isfinite(Y1)):
+            flag |= BAD
+        out[b, 2 * i], out[b, 2 * i + 1], out[b, 2 * n + i] = X1, Y1, z1
+    return flag
+
+
+# Two functions, not two builds of one: numba's cache keys a build by the function's name and line,
+# not by ``parallel``, so one function built both ways loads whichever build was cached first.
+@numba.njit(parallel=True, cache=True, error_model="numpy")
+def _loop_threads(psi, qdot, theta, dt, Dx, Cx, Cy, f, out, flags):
+    """:func:`_flow_sample` for every sample, in a ``prange``; a broadcast argument is read at row 0."""
+    B = psi.shape[0]
+    # 0 or 1 as strides (``b if per_q else 0`` unifies the loop index with 0 as a float: no parallel build)
+    sq, sth, sdt = int(qdot.shape[0] == B), int(theta.shape[0] == B), int(dt.shape[0] == B)
     for b in numba.prange(B):
-        q = b if per_q else 0
-        v, w, p = qdot[q, 0], qdot[q, 1], qdot[q, 2]
-        th = theta[b if per_th else 0]
-        T = dt[b if per_dt else 0]
-        ca, sa, bz, by, A, gnorm = _coefficients(v, w, p, th, T, Dx, Cx, Cy, _sin, _cos, _sinc)
-        absA = abs(A)
-        # depth screen, as in exact._apply_map: z1 > k0 + z (k1 + k2 |Y|)
-        k0 = (abs(v) + abs(w) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * T)) * T
-        k2, k1 = absA * T / f, absA * T - 1.0
-        sa_f, saf, fby = sa / f, sa * f, f * by
-        flag = 0
-        for i in range(n):
-            X, Y, z = psi[b, 2 * i], psi[b, 2 * i + 1], psi[b, 2 * n + i]
-            z1 = (Y * sa_f + ca) * z + bz  # z1 = z (ca + sa Y / f) + bz
-            if z1 <= (abs(Y) * k2 + k1) * z + k0:
-                flag |= SUSPECT
-            Y1 = ((Y * ca - saf) * z + fby) / z1  # Y1 = f y1 / z1
-            X1 = X * z / z1  # X z is invariant over the period
-            if not (z1 > 0.0 and math.isfinite(z1) and math.isfinite(X1) and math.isfinite(Y1)):
-                flag |= BAD
-            out[b, 2 * i], out[b, 2 * i + 1], out[b, 2 * n + i] = X1, Y1, z1
-        flags[b] = flag
+        q = b * sq
+        flags[b] = _flow_sample(b, qdot[q, 0], qdot[q, 1], qdot[q, 2], theta[b * sth], dt[b * sdt], psi, Dx, Cx, Cy, f, out)
 
 
-_loop_threads = numba.njit(parallel=True, cache=True, error_model="numpy")(_flow_loop)
-_loop_serial = numba.njit(cache=True, error_model="numpy")(_flow_loop)
+@numba.njit(cache=True, error_model="numpy")
+def _loop_serial(psi, qdot, theta, dt, Dx, Cx, Cy, f, out, flags):
+    """:func:`_loop_threads` without threads, for small batches (no thread-pool wake-up)."""
+    B = psi.shape[0]
+    sq, sth, sdt = int(qdot.shape[0] == B), int(theta.shape[0] == B), int(dt.shape[0] == B)
+    for b in range(B):
+        q = b * sq
+        flags[b] = _flow_sample(b, qdot[q, 0], qdot[q, 1], qdot[q, 2], theta[b * sth], dt[b * sdt], psi, Dx, Cx, Cy, f, out)
+
+
+@numba.njit("Tuple((float64[::1], boolean))(float64[::1], float64[::1], float64, float64, float64, float64, float64, float64)",
+            cache=True, error_model="numpy")
+def _flow_single(psi, qdot, theta, dt, Dx, Cx, Cy, f):
+    """:func:`estimators.exact.exact_flow_single` on arrays, with the checks of ``propagate`` folded in.
+
+    Returns ``(psi1, ok)``; ``ok`` is False when an input is not finite, a depth is not > 0, ``dt`` is
+    not > 0, the depth screen cannot clear the period, or the result leaves the domain: the caller then
+    takes the checked array path, which names the cause.
+    """
+    n3 = psi.shape[0]
+    out = np.empty(n3)
+    v, w, p = qdot[0], qdot[1], qdot[2]
+    if n3 == 0 or n3 % 3 != 0 or not (dt > 0.0 and math.isfinite(v + w + p + theta + dt)):
+        return out, False
+    n = n3 // 3
+    ca, sa, bz, by, A, gnorm = _coefficients(v, w, p, theta, dt, Dx, Cx, Cy, _sin, _cos, _sinc)
+    k1 = abs(A) * dt - 1.0
+    k2 = abs(A) * dt / f
+    k0 = (abs(v) + abs(w) * abs(Dx) + abs(A) * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)) * dt
+    saf, sa_f, fby = sa * f, sa / f, f * by
+    for i in range(n):
+        X, Y, z = psi[2 * i], psi[2 * i + 1], psi[2 * n + i]
+        if not (z > 0.0 and math.isfinite(X + Y + z)):
+            return out, False
+        # exact_flow_single's operations in its order: the same bits
+        z1 = z * (ca + sa_f * Y) + bz
+        if z1 <= k0 + z * (k1 + k2 * abs(Y)) or z1 <= 0.0:
+            return out, False
+        X1 = X * z / z1
+        Y1 = (z * (ca * Y - saf) + fby) / z1
+        if not math.isfinite(X1 + Y1 + z1):
+            return out, False
+        out[2 * i], out[2 * i + 1], out[2 * n + i] = X1, Y1, z1
+    return out, True
 
 
 def exact_flow_compiled(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray:
@@ -101,12 +151,18 @@ def exact_flow_compiled(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray:
 class ExactNumbaEstimator(ExactEstimator):
     """The exact flow of ``exact``, compiled by numba into one threaded loop; same bits as ``exact``.
 
-    Everything but the batched kernel is ``exact``'s: its properties, and its single-sample path on
-    Python floats (~9 us; a numba call with its array checks costs ~20 us). The loop checks every result
-    (finite, ``z > 0``) as it writes it, as ``exact_flow`` does per block.
+    Its properties are ``exact``'s. One sample takes the compiled :func:`_flow_single` on the arrays as
+    given (about 1 us, against ~7 us for ``exact``'s path on Python floats); a batch takes the threaded
+    loop, which checks every result (finite, ``z > 0``) as it writes it, as ``exact_flow`` does per block.
     """
 
     name = "exact-numba"
+    single_sample_path = "arrays"
+
+    def _propagate_one(self, psi, qdot, theta, dt):
+        g = self.geometry
+        out, ok = _flow_single(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f)
+        return out if ok else None
 
     def _propagate(self, psi, qdot, theta, dt):
         g = self.geometry

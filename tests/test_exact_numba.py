@@ -94,3 +94,66 @@ def test_overflow_is_an_error_not_an_inf():
         est.propagate(psi[None], qdot[None], np.array([0.1]), np.array([0.05]))
     with pytest.raises(ValueError, match=r"overflowed.*psi\[0\]"):
         est.propagate(psi, qdot, 0.1, 0.05)
+
+
+def test_threaded_loop_builds_as_a_parallel_loop():
+    """The threaded build must compile as a parfor: a loop numba cannot parallelize fails here, where the
+    cached build would only run serially (a type unification once made it 2x slower on 2 cores, unseen)."""
+    from estimators.exact_numba import _loop_serial, _loop_threads
+
+    # numba caches by function name and line: one function built both ways would share one cache entry
+    assert _loop_threads.py_func.__code__ is not _loop_serial.py_func.__code__
+    fresh = numba.njit(parallel=True, error_model="numpy")(_loop_threads.py_func)  # no cache: compiled here
+    psi, qdot, theta, dt = random_batch(np.random.default_rng(3), 16, 9)
+    out, flags = np.empty_like(psi), np.empty(16, dtype=np.uint8)
+    g = estimators.create("exact").geometry
+    fresh(psi, qdot, theta, np.atleast_1d(dt), g.Dx, g.Cx, g.Cy, 1.0, out, flags)
+    diagnostics = fresh.overloads[fresh.signatures[0]].metadata["parfor_diagnostics"]
+    assert len(diagnostics.initial_parfors) == 1
+    np.testing.assert_array_equal(out, estimators.create("exact").propagate(psi, qdot, theta, dt))
+
+
+def test_single_sample_path_is_exact_bit_for_bit_and_returns_a_fresh_array(rng):
+    fast, ref = estimators.create("exact-numba"), estimators.create("exact")
+    for c in random_cases(11, 30) + singular_cases(12):
+        psi = np.ascontiguousarray(c.psi, dtype=float)
+        qdot = np.ascontiguousarray(c.qdot, dtype=float)
+        out = fast.propagate(psi, qdot, float(c.theta), float(c.dt))
+        np.testing.assert_array_equal(out, ref.propagate(psi, qdot, float(c.theta), float(c.dt)), err_msg=c.label)
+        assert out.flags.writeable and not np.shares_memory(out, psi)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"psi": lambda p: np.where(np.arange(p.size) == 3, np.nan, p)},
+        {"psi": lambda p: np.where(np.arange(p.size) == p.size - 1, -0.5, p)},
+        {"psi": lambda p: np.where(np.arange(p.size) == 0, np.inf, p)},
+        {"qdot": lambda q: np.array([q[0], np.nan, q[2]])},
+        {"dt": lambda t: 0.0},
+        {"dt": lambda t: -0.05},
+        {"theta": lambda t: np.inf},
+    ],
+    ids=["nan-feature", "negative-depth", "inf-feature", "nan-omega", "zero-dt", "negative-dt", "inf-theta"],
+)
+def test_single_sample_path_refuses_what_exact_refuses(change):
+    """The compiled single path folds the input checks in: a bad sample gets exact's error, word for word."""
+    psi, qdot, theta, dt = random_cases(13, 1)[0].psi, np.array([0.3, 0.4, -0.2]), 0.3, 0.05
+    args = {"psi": np.array(psi, dtype=float), "qdot": qdot, "theta": theta, "dt": dt}
+    (key, fn), = change.items()
+    args[key] = fn(args[key])
+    messages = []
+    for name in ("exact", "exact-numba"):
+        with pytest.raises(ValueError) as info:
+            estimators.create(name).propagate(**args)
+        messages.append(str(info.value))
+    assert messages[1] == messages[0]
+
+
+def test_single_sample_path_takes_other_layouts_through_the_array_path():
+    """A strided view, float32, a list or an integer theta: not the compiled signature, same numbers."""
+    fast, ref = estimators.create("exact-numba"), estimators.create("exact")
+    c = random_cases(14, 1)[0]
+    wide = np.repeat(np.asarray(c.psi, dtype=float), 2)[::2]
+    for psi, theta in ((wide, 0.3), (np.asarray(c.psi, dtype=np.float32), 0.3), (list(c.psi), 0), (c.psi, np.float64(0.3))):
+        np.testing.assert_array_equal(fast.propagate(psi, c.qdot, theta, 0.05), ref.propagate(psi, c.qdot, theta, 0.05))

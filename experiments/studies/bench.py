@@ -112,13 +112,15 @@ def report(rows: list[dict], batch: int | None = None) -> str:
         "",
         "(x exact: time / exact's time, single and batched: below 1 is faster)",
         "targets:",
-        f"  exact one propagate <= 10 us:                 {base['us_single']:.2f} us",
+        f"  exact one propagate <= 4 us:                  {base['us_single']:.2f} us (Python floats)",
         f"  exact batched >= 3e7 point-steps/s:            {base['point_steps_per_s']:.3g}",
         f"  exact >= 100x faster than solve_ivp 1e-10:     {speedup:.0f}x "
         f"(error {base['error']:.1e} vs {ivp['error']:.1e})",
     ]
     fast = next((r for r in rows if r["estimator"] == "exact-numba"), None)
     if fast is not None:
+        lines.append(f"  exact-numba one propagate <= 4 us:            {fast['us_single']:.2f} us (compiled), "
+                     f"{ivp['us_single'] / fast['us_single']:.0f}x solve_ivp DOP853")
         lines.append(f"  exact-numba batched >= 1e8 and >= 3x exact:    {fast['point_steps_per_s']:.3g} point-steps/s, "
                      f"{base['ns_per_sample'] / fast['ns_per_sample']:.2f}x (B = {fast['B']})")
     return "\n".join(lines)
