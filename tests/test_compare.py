@@ -103,6 +103,12 @@ def test_parallel_compare_is_bit_identical_to_serial(tmp_path):
         assert arrays.keys() == b_arrays[run].keys(), run
         for key, value in arrays.items():
             np.testing.assert_array_equal(b_arrays[run][key], value, err_msg=f"{run} {key}")  # bit for bit (NaNs alike)
+    # the pool draws the same figures, byte for byte, but the bars of the timings
+    figures = sorted(p.name for p in (tmp_path / "serial").glob("*.png"))
+    assert figures == sorted(p.name for p in (tmp_path / "parallel").glob("*.png")) and len(figures) == 7
+    for name in figures:
+        if name != "bars.png":
+            assert (tmp_path / "serial" / name).read_bytes() == (tmp_path / "parallel" / name).read_bytes(), name
     # a rerun reuses every stored run, in either mode
     again = compare.run_compare(sources, names, tmp_path / "parallel", quick=True, progress=False, workers=2)
     assert json.loads((tmp_path / "parallel" / "manifest.json").read_text())["reused_runs"] == len(again)

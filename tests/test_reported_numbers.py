@@ -558,7 +558,7 @@ def test_format_table():
 @pytest.fixture
 def no_figures(monkeypatch):
     calls = []
-    monkeypatch.setattr(experiments.plots.runs, "comparison_figures", lambda *a: calls.append(a))
+    monkeypatch.setattr(experiments.plots.runs, "comparison_figures", lambda *a, **k: calls.append(a))
     return calls
 
 

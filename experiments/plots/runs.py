@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -120,27 +121,39 @@ def run_figures(log: RunLog, scenario: Scenario, out: Path) -> list[Path]:
 COMPARISON_DPI = 100
 
 
-def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dict], out: Path,
-                       formats: tuple[str, ...] = ("png",)) -> list[Path]:
-    """Per scenario: every estimator's ``||s - s~||`` over time (log scale, losses shaded) and trajectories
-    on one map; the exact estimator's run in the layout of the paper's Figs. 3 and 6; and one bar chart of RMS
-    error and time per step. PNG by default; ``"pdf"`` in ``formats`` too."""
-    out = Path(out)
-    paths = []
-
-    def save(fig, stem):
-        paths.extend(save_figure(fig, out, stem, dpi=COMPARISON_DPI, formats=formats))
-
+def comparison_figure_jobs(logs: dict, scenario_list: list[Scenario], rows: list[dict]) -> list[tuple]:
+    """The figures of :func:`comparison_figures`, each as ``(stem, kind, args)`` for :func:`draw_comparison_figure`:
+    independent of one another, so that a process pool can draw them side by side."""
+    jobs = []
     for sc in scenario_list:
         runs = [(name, log) for (scn, name), log in logs.items() if scn == sc.name]
         if runs:
-            save(_errors_figure(runs, sc), f"errors_{sc.name}")
-            save(_trajectories_figure(runs, sc), f"trajectories_{sc.name}")
+            jobs.append((f"errors_{sc.name}", "errors", (runs, sc)))
+            jobs.append((f"trajectories_{sc.name}", "trajectories", (runs, sc)))
             if "exact" in dict(runs):
-                save(paper_figure(dict(runs)["exact"], sc), f"paper_layout_{sc.name}")
+                jobs.append((f"paper_layout_{sc.name}", "paper", (dict(runs)["exact"], sc)))
+    jobs.append(("bars", "bars", (rows,)))
+    return jobs
 
-    save(_bars_figure(rows), "bars")
-    return paths
+
+_DRAW = {"errors": lambda *a: _errors_figure(*a), "trajectories": lambda *a: _trajectories_figure(*a),
+         "paper": lambda *a: paper_figure(*a), "bars": lambda *a: _bars_figure(*a)}
+
+
+def draw_comparison_figure(job: tuple, out: Path, formats: tuple[str, ...] = ("png",)) -> list[Path]:
+    """Draw and save one job of :func:`comparison_figure_jobs`; the paths written."""
+    stem, kind, args = job
+    return save_figure(_DRAW[kind](*args), Path(out), stem, dpi=COMPARISON_DPI, formats=formats)
+
+
+def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dict], out: Path,
+                       formats: tuple[str, ...] = ("png",), map=map) -> list[Path]:
+    """Per scenario: every estimator's ``||s - s~||`` over time (log scale, losses shaded) and trajectories
+    on one map; the exact estimator's run in the layout of the paper's Figs. 3 and 6; and one bar chart of RMS
+    error and time per step. PNG by default; ``"pdf"`` in ``formats`` too. ``map`` draws the figures (a
+    process pool's ``map`` draws them side by side)."""
+    draw = functools.partial(draw_comparison_figure, out=Path(out), formats=tuple(formats))
+    return [p for paths in map(draw, comparison_figure_jobs(logs, scenario_list, rows)) for p in paths]
 
 
 def coinciding(curves: dict[str, np.ndarray], rtol: float, atol: float) -> list[list[str]]:

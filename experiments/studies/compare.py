@@ -27,7 +27,6 @@ bit-identical between reruns with the same seed.
 from __future__ import annotations
 
 import csv
-import functools
 import math
 import multiprocessing
 import os
@@ -170,11 +169,14 @@ def _new_runs_task(task: list[tuple]) -> list[tuple]:
     return [_new_run_job(job) for job in task]
 
 
-def runs(jobs: list, out: Path, workers: int | None = None):
+def runs(jobs: list, out: Path, workers: int | None = None, start_pool=None):
     """Yield ``(index, log, row, reused)`` for every ``(scenario, estimator)`` job as it finishes: stored runs
     first (read here), then new runs, in this process or spread over :func:`pool_size` processes, one task per
     estimator (its imports and compilation paid once). Each run depends only on its scenario (seed included)
-    and estimator, so where it runs does not change its numbers."""
+    and estimator, so where it runs does not change its numbers.
+
+    ``start_pool(n)`` gives the pool of ``n`` processes (the caller's, which it closes); by default one made
+    and closed here."""
     new = []
     for i, (sc, name) in enumerate(jobs):
         log = stored_run(sc, name, out / "runs" / sc.name / name)
@@ -192,15 +194,41 @@ def runs(jobs: list, out: Path, workers: int | None = None):
         for job in new:
             yield *_new_run_job(job), False
         return
-    pool = multiprocessing.get_context("spawn").Pool(n, initializer=_ignore_sigint)
-    try:
-        for results in pool.imap_unordered(_new_runs_task, groups):
-            for result in results:
-                yield *result, False
-        pool.close()
-    finally:
-        pool.terminate()  # interrupted: the runs under way stop (a run without run.json is redone next time)
-        pool.join()
+    if start_pool is None:
+        with _Workers() as own:
+            yield from runs(jobs, out, workers, own.start)
+        return
+    for results in start_pool(n).imap_unordered(_new_runs_task, groups):
+        for result in results:
+            yield *result, False
+
+
+class _Workers:
+    """The spawned process pool of one comparison, started on first use and shared by its runs and its
+    figures. Leaving the block closes it, or terminates it if the block was interrupted (a run under way
+    stops: a run without ``run.json`` is redone next time)."""
+
+    def __init__(self):
+        self.pool = None
+
+    def start(self, n: int):
+        if self.pool is None:
+            self.pool = multiprocessing.get_context("spawn").Pool(n, initializer=_ignore_sigint)
+        return self.pool
+
+    def map(self, fn, items) -> list:
+        """``fn`` over ``items`` in the pool if it was started, else here."""
+        return self.pool.map(fn, items) if self.pool is not None else [fn(x) for x in items]
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, *_):
+        if self.pool is not None:
+            if kind is None:
+                self.pool.close()
+            self.pool.terminate()
+            self.pool.join()
 
 
 def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick: bool = False,
@@ -227,27 +255,28 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
         scenarios=[sc.source | {"seed": sc.seed, "max_steps": sc.max_steps} for sc in built])
     done: dict[int, tuple] = {}
     bar = _progress_bar(len(jobs)) if progress else None
-    try:
-        for i, log, r, was_reused in runs(jobs, out, workers):
-            done[i] = (log, r, was_reused)
+    with _Workers() as workers_pool:
+        try:
+            for i, log, r, was_reused in runs(jobs, out, workers, workers_pool.start):
+                done[i] = (log, r, was_reused)
+                if bar is not None:
+                    bar.update(1)
+        except KeyboardInterrupt:
+            write_summary([done[i][1] for i in sorted(done)], out)
+            provenance.write_json(out / "manifest.json", {**manifest, "interrupted_after_runs": len(done)})
+            raise
+        finally:
             if bar is not None:
-                bar.update(1)
-    except KeyboardInterrupt:
-        write_summary([done[i][1] for i in sorted(done)], out)
-        provenance.write_json(out / "manifest.json", {**manifest, "interrupted_after_runs": len(done)})
-        raise
-    finally:
-        if bar is not None:
-            bar.close()
-    rows = [done[i][1] for i in range(len(jobs))]
-    write_summary(rows, out)
-    reused = sum(done[i][2] for i in done)
-    provenance.write_json(out / "manifest.json", {**manifest, "reused_runs": reused, "set_aside": [str(p) for p in stale]})
-    from experiments.plots.runs import comparison_figures
+                bar.close()
+        rows = [done[i][1] for i in range(len(jobs))]
+        write_summary(rows, out)
+        reused = sum(done[i][2] for i in done)
+        provenance.write_json(out / "manifest.json", {**manifest, "reused_runs": reused, "set_aside": [str(p) for p in stale]})
+        from experiments.plots.runs import comparison_figures
 
-    logs = {(sc.name, name): done[i][0] for i, (sc, name) in enumerate(jobs) if done[i][0] is not None}
-    draw = comparison_figures if figure_formats == ("png",) else functools.partial(comparison_figures, formats=figure_formats)
-    draw(logs, built, rows, out)
+        logs = {(sc.name, name): done[i][0] for i, (sc, name) in enumerate(jobs) if done[i][0] is not None}
+        # the figures are independent: the pool that ran the runs, if any, draws them side by side
+        comparison_figures(logs, built, rows, out, formats=figure_formats, map=workers_pool.map)
     return rows
 
 
