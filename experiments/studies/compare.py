@@ -187,9 +187,12 @@ def runs(jobs: list, out: Path, workers: int | None = None, start_pool=None):
     tasks: dict[str, list] = {}
     for job in new:
         tasks.setdefault(job[2], []).append(job)
-    # one estimator's runs in one task, unless that leaves fewer tasks than processes
+    # one estimator's runs in one task, unless that leaves fewer tasks than processes; the filters' tasks
+    # first: carrying a covariance makes theirs the longest runs (measured: 2-4x exact's), and a long
+    # task handed out last leaves the other processes idle at the end
     n = pool_size(workers, len(new))
     groups = list(tasks.values()) if len(tasks) >= n else [[job] for job in new]
+    groups.sort(key=lambda group: not _estimators.spec(group[0][2]).properties.get("provides_covariance", False))
     if n == 1:
         for job in new:
             yield *_new_run_job(job), False
