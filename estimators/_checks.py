@@ -83,11 +83,13 @@ def in_domain(psi: np.ndarray) -> bool:
         return bool(np.isfinite(psi.sum()) and psi[:, 2 * n :].min() > 0)
 
 
-def check_inputs(psi, qdot, theta, dt):
+def check_inputs(psi, qdot, theta, dt, psi_values: bool = True):
     """Validate and normalize the arguments of ``propagate``.
 
     Returns ``psi (B, 3n)``, ``qdot (B|1, 3)``, ``theta (B|1,)``, ``dt (B|1,)`` and
-    whether ``psi`` was a single sample.
+    whether ``psi`` was a single sample. ``psi_values=False`` leaves out the finite / ``z > 0``
+    test of ``psi``'s entries (its two passes over a big batch) for a caller that makes it as it
+    reads them, and calls :func:`check_psi_values` on what it flags.
     """
     reject_boolean("psi", psi)
     psi = np.asarray(psi, dtype=float)
@@ -98,14 +100,8 @@ def check_inputs(psi, qdot, theta, dt):
     B, n = psi2.shape[0], psi2.shape[1] // 3
     if B == 0:
         raise ValueError("psi must hold at least one sample, got shape (0, 3n)")
-    z = psi2[:, 2 * n :]
-    if not in_domain(psi2):  # then the exact checks, which name the entry
-        if not np.isfinite(psi2).all():
-            raise first_bad("psi", psi, ~np.isfinite(psi), "finite")
-        if not (z > 0).all():
-            b, i = np.argwhere(~(z > 0))[0]
-            where = f"z[{i}]" if single else f"z[{b}, {i}]"
-            raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {float(z[b, i])!r}")
+    if psi_values and not in_domain(psi2):
+        check_psi_values(psi)
 
     reject_boolean("qdot", qdot)
     qdot = np.asarray(qdot, dtype=float)
@@ -124,6 +120,19 @@ def check_inputs(psi, qdot, theta, dt):
     if not (dt2 > 0).all():
         raise first_bad("dt", np.asarray(dt, dtype=float), ~(np.asarray(dt, dtype=float) > 0), "> 0 seconds")
     return psi2, qdot2, theta2, dt2, single
+
+
+def check_psi_values(psi: np.ndarray) -> None:
+    """Raise the ``ValueError`` naming the first non-finite entry of ``psi`` (``(3n,)`` or ``(B, 3n)``), or
+    else its first depth that is not ``> 0``; return if there is none."""
+    if not np.isfinite(psi).all():
+        raise first_bad("psi", psi, ~np.isfinite(psi), "finite")
+    psi2 = psi[None] if psi.ndim == 1 else psi
+    z = psi2[:, 2 * (psi2.shape[1] // 3) :]
+    if not (z > 0).all():
+        b, i = np.argwhere(~(z > 0))[0]
+        where = f"z[{i}]" if psi.ndim == 1 else f"z[{b}, {i}]"
+        raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {float(z[b, i])!r}")
 
 
 def per_sample(name: str, value, B: int, single: bool) -> np.ndarray:

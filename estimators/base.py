@@ -67,7 +67,7 @@ import numpy as np
 
 from estimators._checks import (  # noqa: F401  (re-exported: the checks an implementation may call)
     DepthCrossingError, check_covariance, check_inputs, check_result, in_domain, raise_if_depth_crossing, row,
-    scalar, screen_single_sample, single_sample_arrays,
+    check_psi_values, scalar, screen_single_sample, single_sample_arrays,
 )
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
 
@@ -147,6 +147,9 @@ class Estimator:
     #: True when ``_propagate`` itself guarantees a finite result with ``z > 0`` (raising
     #: :class:`DepthCrossingError` otherwise), so :meth:`propagate` skips its second pass over the result.
     result_checked: ClassVar[bool] = False
+    #: True when ``_propagate`` itself tests every entry of ``psi`` (finite, ``z > 0``) as it reads it and
+    #: calls :func:`estimators._checks.check_psi_values` on what fails, so :meth:`propagate` skips its pass.
+    inputs_checked: ClassVar[bool] = False
     #: True for a filter that estimates the depths from the features itself (given none while the
     #: landmark is seen, it starts from a guess and learns them).
     learns_depth: ClassVar[bool] = False
@@ -219,7 +222,9 @@ class Estimator:
                 out = self._propagate_one(*args)
                 if out is not None:
                     return np.array(out)
-        psi2, qdot2, theta2, dt2, single = check_inputs(psi, qdot, theta, dt)
+        # a single sample keeps the base test: its message names psi[i], not psi[0, i]
+        whole = not self.inputs_checked or np.ndim(psi) != 2
+        psi2, qdot2, theta2, dt2, single = check_inputs(psi, qdot, theta, dt, psi_values=whole)
         # A point that reaches the camera plane divides by ~0 inside a scheme;
         # check_result turns the non-finite or non-positive result into a clear error.
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):

@@ -13,9 +13,12 @@ sine and cosine), and the per-point map repeats :func:`estimators.exact._apply_m
 operation for operation, so both give the same numbers (tested to 1e-15
 absolute; bit for bit observed where numpy's sine is libm's).
 
-Checks kept, fused into the loop: the depth screen of
+Checks kept, fused into the loop: an entry of ``psi`` that is not finite, or
+a depth not > 0, is reported by :func:`estimators.base.check_psi_values`
+(the message ``propagate``'s own test gives; ``inputs_checked`` spares that
+test's two passes over the batch); the depth screen of
 :func:`estimators.exact.check_depth_within_period` flags a sample that it
-cannot clear (the numpy decision then runs on those samples alone), and a
+cannot clear (the numpy decision then runs on those samples alone); and a
 result that is not finite with ``z > 0`` is reported by
 :func:`estimators.base.check_result`, naming the sample.
 
@@ -34,12 +37,14 @@ import math
 import numba
 import numpy as np
 
-from estimators.base import check_result
+from estimators.base import check_psi_values, check_result
 from estimators.exact import ExactEstimator, check_depth_within_period, flow_coefficients, sinc_scalar
 
 #: Batches smaller than this run the single-threaded build of the loop.
 SERIAL_BELOW = 512
-SUSPECT, BAD = 1, 2  # per-sample flags: the depth screen could not clear it / its result left the domain
+# per-sample flags: the depth screen could not clear it / its result left the domain / an input entry is
+# not finite or a depth not > 0
+SUSPECT, BAD, BAD_INPUT = 1, 2, 4
 
 _sin = numba.njit(cache=True)(lambda u: math.sin(u))
 _cos = numba.njit(cache=True)(lambda u: math.cos(u))
@@ -61,6 +66,8 @@ def _flow_sample(b, v, w, p, th, T, psi, Dx, Cx, Cy, f, out):
     flag = 0
     for i in range(n):
         X, Y, z = psi[b, 2 * i], psi[b, 2 * i + 1], psi[b, 2 * n + i]
+        if not (z > 0.0 and math.isfinite(X) and math.isfinite(Y) and math.isfinite(z)):
+            flag |= BAD_INPUT
         z1 = (Y * sa_f + ca) * z + bz  # z1 = z (ca + sa Y / f) + bz
         if z1 <= (abs(Y) * k2 + k1) * z + k0:
             flag |= SUSPECT
@@ -140,6 +147,8 @@ def exact_flow_compiled(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray:
     loop = _loop_serial if B < SERIAL_BELOW else _loop_threads
     loop(psi, qdot, theta, dt, float(Dx), float(Cx), float(Cy), float(f), out, flags)
     if flags.any():
+        if (flags & BAD_INPUT).any():
+            check_psi_values(psi)  # the error propagate's own test would have raised
         suspect = np.flatnonzero(flags & SUSPECT)
         if suspect.size:
             check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, suspect)
@@ -158,6 +167,7 @@ class ExactNumbaEstimator(ExactEstimator):
 
     name = "exact-numba"
     single_sample_path = "arrays"
+    inputs_checked = True  # the loop tests every entry of psi as it reads it (BAD_INPUT)
 
     def _propagate_one(self, psi, qdot, theta, dt):
         g = self.geometry

@@ -64,6 +64,8 @@ def _bench(sub) -> None:
     p.add_argument("--sweep", action="store_true", help="exact vs exact-jax point-steps/s for B = 1 .. 1e6")
     p.add_argument("--slow-batch", type=positive, default=2000,
                    help="batch for estimators declaring batched = False (they loop in Python; default 2000)")
+    p.add_argument("--no-loop", action="store_true",
+                   help="skip the closed-loop section (whole paper-sim processes against 1000 DOP853 periods, ~15 s)")
 
 
 def _set_option(p) -> None:

@@ -157,3 +157,18 @@ def test_single_sample_path_takes_other_layouts_through_the_array_path():
     wide = np.repeat(np.asarray(c.psi, dtype=float), 2)[::2]
     for psi, theta in ((wide, 0.3), (np.asarray(c.psi, dtype=np.float32), 0.3), (list(c.psi), 0), (c.psi, np.float64(0.3))):
         np.testing.assert_array_equal(fast.propagate(psi, c.qdot, theta, 0.05), ref.propagate(psi, c.qdot, theta, 0.05))
+
+
+@pytest.mark.parametrize("B", [4, 3000])
+@pytest.mark.parametrize("entry, value", [((2, 5), np.nan), ((1, 0), -np.inf), ((3, 20), 0.0), ((0, 26), -1.0)])
+def test_batch_inputs_checked_in_the_loop_give_exacts_errors(B, entry, value):
+    """The loop tests psi's entries (propagate skips its own pass): the same error, word for word, as exact."""
+    psi, qdot, theta, dt = random_batch(np.random.default_rng(5), B, 9)
+    psi[entry] = value
+    messages = []
+    for name in ("exact", "exact-numba"):
+        with pytest.raises(ValueError) as info:
+            estimators.create(name).propagate(psi, qdot, theta, dt)
+        messages.append(str(info.value))
+    assert messages[1] == messages[0]
+    assert "psi" in messages[0] or "depth z" in messages[0]

@@ -191,4 +191,10 @@ def main(args) -> int:
     batch = 2000 if args.quick else args.batch
     slow_batch = getattr(args, "slow_batch", 2000)
     print(report(run(batch=batch, seed=args.seed, names=args.estimators, slow_batch=slow_batch), batch))
+    if not (args.quick or getattr(args, "no_loop", False)):
+        from experiments.studies import bench_loop
+
+        print("\nclosed loop: whole `visloss run paper-sim --estimator exact --no-figures` processes, "
+              "against one-period DOP853 integrations timed around them")
+        print(bench_loop.report(bench_loop.run()))
     return 0

@@ -4,7 +4,8 @@
     numpy right-hand side :func:`robot.interaction.psi_dot` of the ``scipy`` estimator);
 (b) a whole ``visloss run paper-sim --estimator exact --no-figures`` process (start-up, imports, the
     closed loop and writing the log), in a subprocess;
-(c) one ``exact`` propagate at n = 9, per call, against one DOP853 period of (a).
+(c) one ``exact`` propagate at n = 9, per call, against one DOP853 period of (a); (d) the same for
+    ``exact-numba`` where numba is installed (``visloss[fast]``).
 
 Targets: (b) <= (a), i.e. a closed-loop process costs at most 1000 DOP853 periods; (c) <= 4 us and
 >= 100x faster than one DOP853 period. On a shared machine the absolute times move with the load:
@@ -67,11 +68,12 @@ def time_process(rounds: int = 5, scenario: str = "paper-sim", estimator: str = 
     return out
 
 
-def time_exact_single(psi: np.ndarray, calls: int = 5000, rounds: int = 9) -> list[float]:
-    """Seconds per ``exact`` propagate of one sample, per round of ``calls`` calls."""
+def time_exact_single(psi: np.ndarray, calls: int = 5000, rounds: int = 9, name: str = "exact") -> list[float]:
+    """Seconds per ``name`` propagate of one sample, per round of ``calls`` calls."""
     import estimators
 
-    est = estimators.create("exact")
+    est = estimators.create(name)
+    est.propagate(psi, QDOT, THETA, DT)  # a compiled path loads on its first call
     out = []
     for _ in range(rounds):
         t0 = time.perf_counter()
@@ -86,9 +88,12 @@ def run(process_rounds: int = 5) -> dict:
     ivp = time_dop853(psi)
     proc = time_process(process_rounds)
     single = time_exact_single(psi)
+    import estimators
+
+    compiled = time_exact_single(psi, name="exact-numba") if "exact-numba" in estimators.names() else None
     ivp_again = time_dop853(psi)  # the load drifts: DOP853 before and after, all rounds kept
     ivp += ivp_again
-    return {"dop853_1000_s": ivp, "process_s": proc, "exact_single_s": single}
+    return {"dop853_1000_s": ivp, "process_s": proc, "exact_single_s": single, "exact_numba_single_s": compiled}
 
 
 def report(r: dict) -> str:
@@ -97,17 +102,26 @@ def report(r: dict) -> str:
 
     ivp, proc, single = mm(r["dop853_1000_s"]), mm(r["process_s"]), mm(r["exact_single_s"])
     period = (ivp[0] / 1000, ivp[1] / 1000)
-    return "\n".join([
+    lines = [
         f"n = {N_POINTS} points, dt = {DT} s; min / median of the rounds",
         f"(a) 1000 DOP853 periods (rtol 1e-10):      {ivp[0]:.3f} / {ivp[1]:.3f} s  "
         f"(one period {period[0] * 1e6:.0f} / {period[1] * 1e6:.0f} us)",
         f"(b) visloss run paper-sim --estimator exact: {proc[0]:.3f} / {proc[1]:.3f} s",
-        f"(c) exact propagate, one sample:           {single[0] * 1e6:.2f} / {single[1] * 1e6:.2f} us",
+        f"(c) exact propagate, one sample:           {single[0] * 1e6:.2f} / {single[1] * 1e6:.2f} us (Python floats)",
+    ]
+    compiled = mm(r["exact_numba_single_s"]) if r.get("exact_numba_single_s") else None
+    if compiled:
+        lines.append(f"(d) exact-numba propagate, one sample:     {compiled[0] * 1e6:.2f} / {compiled[1] * 1e6:.2f} us (compiled)")
+    lines += [
         "targets:",
         f"  1. process / 1000 DOP853 <= 1:            {proc[0] / ivp[0]:.2f} / {proc[1] / ivp[1]:.2f}",
         f"  4. exact single <= 4 us:                  {single[0] * 1e6:.2f} / {single[1] * 1e6:.2f} us",
         f"  4. DOP853 period / exact single >= 100:   {period[0] / single[0]:.0f} / {period[1] / single[1]:.0f}",
-    ])
+    ]
+    if compiled:
+        lines += [f"  4. exact-numba single <= 4 us:            {compiled[0] * 1e6:.2f} / {compiled[1] * 1e6:.2f} us",
+                  f"  4. DOP853 period / exact-numba >= 100:    {period[0] / compiled[0]:.0f} / {period[1] / compiled[1]:.0f}"]
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
