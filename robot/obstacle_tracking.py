@@ -97,8 +97,12 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def echo_groups(ranges: np.ndarray, bearings: np.ndarray, radius: float, join: float) -> list[np.ndarray]:
-    """Indices of the sensors of each obstacle: circularly adjacent finite ranges with hit points within ``join``."""
+def echo_groups(ranges: np.ndarray, bearings: np.ndarray, radius: float, join: float,
+                points: np.ndarray | None = None) -> list[np.ndarray]:
+    """Indices of the sensors of each obstacle: circularly adjacent finite ranges with hit points within ``join``.
+
+    ``points``: the :func:`hit_points` of these ranges, if the caller has them already.
+    """
     ranges, bearings = np.asarray(ranges, dtype=float), np.asarray(bearings, dtype=float)
     if ranges.shape != bearings.shape or ranges.ndim != 1:
         raise ValueError(f"ranges and bearings must be 1-D of one size, got shapes {ranges.shape}, {bearings.shape}")
@@ -107,7 +111,8 @@ def echo_groups(ranges: np.ndarray, bearings: np.ndarray, radius: float, join: f
     if not any(finite):
         return []
     # as Python floats: the per-sensor tests below are scalar work, slow on numpy scalars
-    pts, r = hit_points(ranges, bearings, radius).tolist(), ranges.tolist()
+    pts = (hit_points(ranges, bearings, radius) if points is None else points).tolist()
+    r = ranges.tolist()
     # Neighbouring axes diverge: on one surface seen obliquely, hits at range r lie up to about
     # r tan(spacing) apart, so the join distance grows with the range.
     spread = math.tan(2.0 * math.pi / n)
@@ -149,8 +154,12 @@ def _remembered_range(points: np.ndarray, radius: float) -> float:
 def _associate(track: ObstacleTrack, groups: list[np.ndarray], pts: np.ndarray, join: float) -> int | None:
     """The group seen where the tracked obstacle is remembered (within ``join``), or None."""
     best, best_gap = None, join
+    # on Python floats: sqrt(dx dx + dy dy) rounds as numpy's norm over an axis of 2 does (one product
+    # each, one sum, a correctly rounded root), at a tenth of the cost on these few points
+    remembered, seen = track.points.tolist(), pts.tolist()
     for g, idx in enumerate(groups):
-        gap = float(np.min(np.linalg.norm(pts[idx][:, None, :] - track.points[None, :, :], axis=-1)))
+        gap = min(math.sqrt((p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]))
+                  for p in (seen[i] for i in idx.tolist()) for q in remembered)
         if gap <= best_gap:
             best, best_gap = g, gap
     return best
@@ -163,14 +172,16 @@ def track_obstacle(track: ObstacleTrack | None, ranges, bearings, radius: float,
     ``track`` must already be moved to this period by :func:`advance`.
     """
     ranges, bearings = np.asarray(ranges, dtype=float), np.asarray(bearings, dtype=float)
-    groups = echo_groups(ranges, bearings, radius, params.join)
     pts = hit_points(ranges, bearings, radius)
-    nearest = min(range(len(groups)), key=lambda g: ranges[groups[g]].min()) if groups else None
+    groups = echo_groups(ranges, bearings, radius, params.join, points=pts)
+    r = ranges.tolist()
+    shortest = [min(r[i] for i in idx.tolist()) for idx in groups]  # each group's shortest range
+    nearest = min(range(len(groups)), key=shortest.__getitem__) if groups else None
     if track is not None:
         same = _associate(track, groups, pts, params.join)
-        d_same = min(ranges[groups[same]].min() if same is not None else _remembered_range(track.points, radius), track.d)
+        d_same = min(shortest[same] if same is not None else _remembered_range(track.points, radius), track.d)
         lost = same is None and track.missed >= params.memory_steps
-        other_nearer = nearest is not None and nearest != same and ranges[groups[nearest]].min() < d_same - params.switch_margin
+        other_nearer = nearest is not None and nearest != same and shortest[nearest] < d_same - params.switch_margin
         if not lost and not other_nearer:
             if same is None:  # no echo this period: the remembered points stand in
                 return Perception(d_same, track.alpha), ObstacleTrack(track.points, track.alpha, d_same, track.missed + 1)
@@ -178,7 +189,7 @@ def track_obstacle(track: ObstacleTrack | None, ranges, bearings, radius: float,
     if nearest is None:
         return Perception(math.inf, math.nan), None
     idx = groups[nearest]
-    d = float(ranges[idx].min())
+    d = shortest[nearest]
     if track is not None:
         # Another obstacle takes over: d_coll drops at once (safety), the tangent turns to the new
         # obstacle's through the filter of item 4, so that the force of eq. (10) turns, not jumps.
