@@ -233,16 +233,17 @@ def segments_blocked(obstacles, a3, b3) -> np.ndarray:
     a = a3[:2]
     d = b3[..., :2] - a
     length = np.hypot(d[..., 0], d[..., 1])
-    u = d / np.where(length > 0, length, 1.0)[..., None]
+    safe = np.where(length > 0, length, 1.0)
+    u = d / safe[..., None]
     flat, lf = u.reshape(-1, 2), length.reshape(-1)
-    slope = (b3[..., 2] - a3[2]) / np.where(length > 0, length, 1.0)
-    slope = slope.reshape(-1)
+    slope = ((b3[..., 2] - a3[2]) / safe).reshape(-1)
     blocked = np.zeros(lf.shape, dtype=bool)
     if pack.walls:
         a0, a1, e0, e1 = (x[:, :, 0] for x in pack.wall_a)  # (walls, 1)
         r = _wall_hits(a[0], a[1], flat[:, 0], flat[:, 1], a0, a1, e0, e1)
         r = np.where(r <= lf, r, np.nan)
-        blocked |= _below_top(a3[2], slope, r, r, pack.heights[: len(pack.walls), :, 0])
+        # a wall is crossed at one point: its height there (nan: not crossed, which compares False)
+        blocked |= (a3[2] + slope * r <= pack.heights[: len(pack.walls), :, 0]).any(axis=0)
     if pack.circles:
         # the part of the segment inside each disc is [r0, r1]; its lowest end decides
         m = [a - np.array(c.center) for c in pack.circles]
