@@ -91,10 +91,11 @@ def frame_coordinates(points: np.ndarray, frame) -> np.ndarray:
     """:func:`camera_coordinates` of checked float ``points`` from a :func:`camera_frame` already computed."""
     centre, z_c, y_c = frame
     d = points - centre[..., None, :]
-    x_cam = -d[..., 2]
-    y_cam = np.einsum("...nk,...k->...n", d[..., :2], y_c)
-    z_cam = np.einsum("...nk,...k->...n", d[..., :2], z_c)
-    return np.stack([x_cam, y_cam, z_cam], axis=-1)
+    out = np.empty(d.shape)  # filled column by column: np.stack's checks cost more than the copies
+    np.negative(d[..., 2], out=out[..., 0])
+    out[..., 1] = np.einsum("...nk,...k->...n", d[..., :2], y_c)
+    out[..., 2] = np.einsum("...nk,...k->...n", d[..., :2], z_c)
+    return out
 
 
 def project(points, pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY, f: float = 1.0):

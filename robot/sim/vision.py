@@ -98,7 +98,7 @@ class CameraSensor:
         s = s_true.copy()
         if self.feature_noise_px > 0:
             s += rng.normal(0.0, self.feature_noise_px / self.camera.pixels_per_unit, s.shape)
-        d_occ = self.occlusion_distance(world, landmark, frame, geometry, s_true, visible, z)
+        d_occ = self.occlusion_distance(world, landmark, frame, geometry, s_true, visible, z, columns=col)
         return Observation(s_true, np.where(front, z, np.nan), s, visible, d_occ, failure)
 
     def _pixels(self, s_true: np.ndarray):
@@ -107,11 +107,12 @@ class CameraSensor:
         with np.errstate(invalid="ignore"):
             return 0.5 * cam.width - k * s_true[1::2], 0.5 * cam.height + k * s_true[0::2]
 
-    def occlusion_distance(self, world, landmark, frame, geometry, s_true, visible, z) -> float:
-        """``d_occ`` in pixels (module docstring); 0 if no feature is visible."""
+    def occlusion_distance(self, world, landmark, frame, geometry, s_true, visible, z, columns=None) -> float:
+        """``d_occ`` in pixels (module docstring); 0 if no feature is visible. ``columns``: the image columns
+        of ``s_true`` (:meth:`_pixels`), if already computed."""
         if not visible.any():
             return 0.0
-        cols = self._pixels(s_true)[0][visible]
+        cols = (self._pixels(s_true)[0] if columns is None else columns)[visible]
         lo, hi = float(cols.min()), float(cols.max())
         lowest = min(geometry.camera_height, float(landmark.points[:, 2].min()))
         depth = float(np.mean(z[z > 0]))  # a visible feature is in front: z > 0 somewhere
