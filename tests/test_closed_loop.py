@@ -8,6 +8,7 @@ is run with every registered estimator. All runs are seeded by their scenario.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import tomllib
@@ -355,3 +356,26 @@ def test_a_run_ends_on_the_step_its_estimate_has_settled(paper):
     assert m["steps"] < sc.max_steps and inside[-k:].all()
     first = next(i for i in range(k - 1, log.steps) if inside[i - k + 1 : i + 1].all())
     assert first == log.steps - 1
+
+
+def test_estimator_is_warmed_before_the_timed_loop():
+    """One untimed propagate of the desired state, as the loop calls it, before the first step: a first
+    call's compilation (exact-jax: ~1 s) must not count as the estimator's time per step."""
+    calls = []
+
+    class Recording(type(estimators.create("exact"))):
+        def propagate(self, psi, qdot, theta, dt):
+            calls.append((np.array(psi), np.array(qdot), theta, dt))
+            return super().propagate(psi, qdot, theta, dt)
+
+    sc = scenarios.load("paper-sim")
+    log = closed_loop.run(dataclasses.replace(sc, max_steps=3), Recording())
+    s_star, z_star = sc.desired_features()
+    psi, qdot, theta, dt = calls[0]
+    np.testing.assert_array_equal(psi, np.concatenate([s_star, z_star]))
+    assert not qdot.any() and type(theta) is float and type(dt) is float and dt == sc.sample_period
+    assert len(calls) == 1 + log.arrays["t"].size  # the warm-up, then one prediction a step
+    # the warm-up changes no number: the same run as with a fresh exact
+    reference = closed_loop.run(dataclasses.replace(sc, max_steps=3), "exact")
+    for key, value in reference.arrays.items():
+        np.testing.assert_array_equal(log.arrays[key], value, err_msg=key)

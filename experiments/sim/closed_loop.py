@@ -53,6 +53,10 @@ class _Loop:
         model, f_model = scenario.model_geometry()  # what the robot believes (calibration errors)
         self.s_star, z_star = scenario.desired_features()
         self.controller = SwitchingController(est, self.s_star, z_star, model, f_model, scenario.control)
+        # One untimed propagate, as the loop will call it (propagate is pure): a first call's one-off
+        # cost (JAX compiling its kernel, ~1 s) is not the estimator's time per step.
+        self.controller.estimator.propagate(np.concatenate([self.s_star, z_star]), np.zeros(3),
+                                            float(scenario.start_pan), float(scenario.sample_period))
         # the projector on range(L(s*)): the part of the error eq. (7) can servo away
         self.servoable = interaction_matrix(self.s_star, z_star, f_model) @ self.controller.L_star_pinv
         self.cstate = self.controller.initial_state()

@@ -16,7 +16,8 @@ Row keys: ``scenario``, ``estimator``, ``max_s_error_px``, ``rms_s_error_px``,
 RMS over all lost steps, and the value at the last lost step), ``max_z_error_m``,
 ``rms_z_error_m`` (``||z - z~||``), ``drift_px_per_s`` (least-squares slope of
 ``||s - s~||`` against the time since the start of its loss window, pooled over
-windows), ``us_per_step`` (estimator time per step), ``success``,
+windows), ``us_per_step`` (estimator time per step, after one
+untimed call that pays any compilation), ``success``,
 ``final_feature_error_px``, ``min_clearance_m``, ``collided``, ``omega_flips``,
 ``varpi_flips``, ``omega_total_variation`` (the smoothness of the applied commands,
 :mod:`experiments.sim.metrics`), plus ``steps``,
