@@ -102,7 +102,17 @@ def check_inputs(psi, qdot, theta, dt, psi_values: bool = True):
         raise ValueError("psi must hold at least one sample, got shape (0, 3n)")
     if psi_values and not in_domain(psi2):
         check_psi_values(psi)
+    try:
+        qdot2, theta2, dt2 = _check_motion(qdot, theta, dt, B, single)
+    except ValueError:
+        if not psi_values:
+            check_psi_values(psi)  # a bad psi is reported first, as when its test runs above
+        raise
+    return psi2, qdot2, theta2, dt2, single
 
+
+def _check_motion(qdot, theta, dt, B: int, single: bool):
+    """``qdot (B|1, 3)``, ``theta (B|1,)`` and ``dt (B|1,)`` of :func:`check_inputs`, checked."""
     reject_boolean("qdot", qdot)
     qdot = np.asarray(qdot, dtype=float)
     if qdot.shape == (3,):
@@ -119,7 +129,7 @@ def check_inputs(psi, qdot, theta, dt, psi_values: bool = True):
     dt2 = per_sample("dt", dt, B, single)
     if not (dt2 > 0).all():
         raise first_bad("dt", np.asarray(dt, dtype=float), ~(np.asarray(dt, dtype=float) > 0), "> 0 seconds")
-    return psi2, qdot2, theta2, dt2, single
+    return qdot2, theta2, dt2
 
 
 def check_psi_values(psi: np.ndarray) -> None:
@@ -189,12 +199,14 @@ def screen_single_sample(psi, qdot, theta, dt):
 def single_sample_arrays(psi, qdot, theta, dt) -> bool:
     """Whether one sample has the types a compiled single-sample path takes as they are.
 
-    ``psi`` ``(3n,)`` and ``qdot`` ``(3,)`` C-contiguous float64 arrays, ``theta`` and ``dt`` floats
-    (``numpy.float64`` included, booleans not). Values are not looked at: the compiled path checks them.
+    ``psi`` ``(3n,)`` and ``qdot`` ``(3,)`` C-contiguous, writable float64 arrays, ``theta`` and ``dt``
+    floats (``numpy.float64`` included, booleans not). Values are not looked at: the compiled path checks them.
     """
     return (
         type(psi) is np.ndarray and psi.ndim == 1 and psi.dtype == np.float64 and psi.flags.c_contiguous
+        and psi.flags.writeable  # a compiled signature for writable arrays does not take read-only ones
         and type(qdot) is np.ndarray and qdot.shape == (3,) and qdot.dtype == np.float64 and qdot.flags.c_contiguous
+        and qdot.flags.writeable
         and isinstance(theta, float) and isinstance(dt, float)
     )
 

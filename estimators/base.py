@@ -153,9 +153,9 @@ class Estimator:
     #: True for a filter that estimates the depths from the features itself (given none while the
     #: landmark is seen, it starts from a guess and learns them).
     learns_depth: ClassVar[bool] = False
-    #: How :meth:`_propagate_one` takes one sample, if it gives a fast path: ``True`` for a screened sample
-    #: as Python floats, ``"arrays"`` for contiguous float64 arrays screened for type only (the hook then
-    #: answers ``None`` unless inputs and result are finite with ``z > 0`` and ``dt > 0``).
+    #: How :meth:`_propagate_one` takes one sample, if it gives a fast path: ``True`` for a screened
+    #: sample as Python floats, ``"arrays"`` for contiguous, writable float64 arrays screened for type
+    #: only (the hook then answers ``None`` unless inputs and result are finite with ``z > 0``, ``dt > 0``).
     single_sample_path: ClassVar[bool | str] = False
 
     def __init__(
@@ -249,7 +249,7 @@ class Estimator:
 
         With ``single_sample_path = True``: ``psi`` and ``qdot`` are lists of finite Python floats
         (``z > 0``, ``dt > 0``); returns the propagated ``psi`` as a list. With ``"arrays"``: ``psi``
-        ``(3n,)`` and ``qdot`` ``(3,)`` are C-contiguous float64 arrays, not yet checked for finiteness;
+        ``(3n,)`` and ``qdot`` ``(3,)`` are C-contiguous, writable float64 arrays, not yet checked for finiteness;
         returns a new array that the caller may keep. Either returns ``None`` to take the checked array
         path, which reports what is wrong.
         """

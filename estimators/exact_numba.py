@@ -22,6 +22,12 @@ cannot clear (the numpy decision then runs on those samples alone); and a
 result that is not finite with ``z > 0`` is reported by
 :func:`estimators.base.check_result`, naming the sample.
 
+Threads: the ``prange`` loop runs on numba's threading layer (GNU OpenMP where it is the one found).
+GNU OpenMP is not fork-safe: a process that has run a batch of ``SERIAL_BELOW`` samples or more must
+not ``fork()`` and run one again in the child (numba terminates the child). Start worker processes
+with ``spawn``, as ``visloss compare`` and the Dask sweeps do, or set ``NUMBA_THREADING_LAYER``
+(``tbb`` is fork-safe and thread-safe; ``workqueue`` is fork-safe but not thread-safe).
+
 Compilation (~3 s) happens once per machine: ``cache=True`` stores the
 machine code beside this module (or in numba's user cache directory), so a
 new process loads it in a fraction of a second. Below ``SERIAL_BELOW``
@@ -140,7 +146,9 @@ def _flow_single(psi, qdot, theta, dt, Dx, Cx, Cy, f):
 
 def exact_flow_compiled(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray:
     """:func:`estimators.exact.exact_flow` (same arguments, same checks and errors), compiled."""
-    psi, qdot, theta, dt = (np.ascontiguousarray(x, dtype=np.float64) for x in (psi, qdot, theta, dt))
+    # contiguous and writable, so that one compiled specialization serves every layout (a read-only
+    # view would compile another, ~3 s, once per machine)
+    psi, qdot, theta, dt = (np.require(x, np.float64, ("C", "W")) for x in (psi, qdot, theta, dt))
     B = psi.shape[0]
     out = np.empty_like(psi)
     flags = np.empty(B, dtype=np.uint8)

@@ -103,9 +103,7 @@ def echo_groups(ranges: np.ndarray, bearings: np.ndarray, radius: float, join: f
 
     ``points``: the :func:`hit_points` of these ranges, if the caller has them already.
     """
-    ranges, bearings = np.asarray(ranges, dtype=float), np.asarray(bearings, dtype=float)
-    if ranges.shape != bearings.shape or ranges.ndim != 1:
-        raise ValueError(f"ranges and bearings must be 1-D of one size, got shapes {ranges.shape}, {bearings.shape}")
+    ranges, bearings = _ring_arrays(ranges, bearings)
     n = ranges.size
     finite = np.isfinite(ranges).tolist()
     if not any(finite):
@@ -134,6 +132,13 @@ def echo_groups(ranges: np.ndarray, bearings: np.ndarray, radius: float, join: f
     return groups
 
 
+def _ring_arrays(ranges, bearings) -> tuple[np.ndarray, np.ndarray]:
+    ranges, bearings = np.asarray(ranges, dtype=float), np.asarray(bearings, dtype=float)
+    if ranges.shape != bearings.shape or ranges.ndim != 1:
+        raise ValueError(f"ranges and bearings must be 1-D of one size, got shapes {ranges.shape}, {bearings.shape}")
+    return ranges, bearings
+
+
 def hit_points(ranges: np.ndarray, bearings: np.ndarray, radius: float) -> np.ndarray:
     """Each range as a point of ``F_M`` on its sensor's axis (a sonar reports no bearing); ``inf`` ranges give nan."""
     reach = np.where(np.isfinite(ranges), radius + ranges, np.nan)
@@ -158,8 +163,9 @@ def _associate(track: ObstacleTrack, groups: list[np.ndarray], pts: np.ndarray, 
     # each, one sum, a correctly rounded root), at a tenth of the cost on these few points
     remembered, seen = track.points.tolist(), pts.tolist()
     for g, idx in enumerate(groups):
-        gap = min(math.sqrt((p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]))
-                  for p in (seen[i] for i in idx.tolist()) for q in remembered)
+        gaps = [math.sqrt((p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]))
+                for p in (seen[i] for i in idx.tolist()) for q in remembered]
+        gap = math.nan if any(math.isnan(x) for x in gaps) else min(gaps)  # numpy's min: a nan wins
         if gap <= best_gap:
             best, best_gap = g, gap
     return best
@@ -171,7 +177,7 @@ def track_obstacle(track: ObstacleTrack | None, ranges, bearings, radius: float,
 
     ``track`` must already be moved to this period by :func:`advance`.
     """
-    ranges, bearings = np.asarray(ranges, dtype=float), np.asarray(bearings, dtype=float)
+    ranges, bearings = _ring_arrays(ranges, bearings)
     pts = hit_points(ranges, bearings, radius)
     groups = echo_groups(ranges, bearings, radius, params.join, points=pts)
     r = ranges.tolist()

@@ -172,3 +172,39 @@ def test_batch_inputs_checked_in_the_loop_give_exacts_errors(B, entry, value):
         messages.append(str(info.value))
     assert messages[1] == messages[0]
     assert "psi" in messages[0] or "depth z" in messages[0]
+
+
+def test_the_compiled_single_path_is_taken_and_read_only_inputs_are_not_refused(monkeypatch):
+    """A well-formed sample goes through the compiled kernel (else the tests above would pass on exact's
+    path alone); read-only arrays (np.broadcast_to, pyarrow's zero-copy views) take the checked path."""
+    from estimators import exact_numba
+
+    calls = []
+    kernel = exact_numba._flow_single
+    monkeypatch.setattr(exact_numba, "_flow_single", lambda *a: calls.append(1) or kernel(*a))
+    fast, ref = estimators.create("exact-numba"), estimators.create("exact")
+    c = random_cases(15, 1)[0]
+    psi, qdot = np.array(c.psi, dtype=float), np.array([0.3, 0.4, -0.2])
+    np.testing.assert_array_equal(fast.propagate(psi, qdot, 0.3, 0.05), ref.propagate(psi, qdot, 0.3, 0.05))
+    assert len(calls) == 1
+    frozen_psi, frozen_qdot = psi.copy(), qdot.copy()
+    frozen_psi.flags.writeable = frozen_qdot.flags.writeable = False
+    for p, q in ((frozen_psi, qdot), (psi, frozen_qdot), (np.broadcast_to(psi, (4, psi.size)), qdot)):
+        np.testing.assert_array_equal(fast.propagate(p, q, 0.3, 0.05), ref.propagate(p, q, 0.3, 0.05))
+    assert len(calls) == 1  # the read-only ones did not reach the kernel
+
+
+@pytest.mark.parametrize("other", [{"qdot": np.array([0.3, np.nan, 0.1])}, {"dt": -1.0}, {"theta": np.inf},
+                                   {"qdot": np.zeros((3, 3))}])
+def test_a_bad_psi_is_reported_before_the_other_arguments(other):
+    """With psi's entries tested in the loop, a batch bad in psi and in another argument still gets exact's
+    error, which names psi first."""
+    psi, qdot, theta, dt = random_batch(np.random.default_rng(6), 5, 9)
+    psi[1, 2] = np.nan
+    args = {"psi": psi, "qdot": qdot, "theta": theta, "dt": dt} | other
+    messages = []
+    for name in ("exact", "exact-numba"):
+        with pytest.raises(ValueError) as info:
+            estimators.create(name).propagate(**args)
+        messages.append(str(info.value))
+    assert messages[1] == messages[0] == "psi must be finite, got psi[1, 2] = nan"
