@@ -208,3 +208,31 @@ def test_a_bad_psi_is_reported_before_the_other_arguments(other):
             estimators.create(name).propagate(**args)
         messages.append(str(info.value))
     assert messages[1] == messages[0] == "psi must be finite, got psi[1, 2] = nan"
+
+
+def test_a_big_batch_starts_numbas_threads_in_a_fresh_process():
+    """The threaded loop as loaded from numba's cache (what users run) must start the thread pool; the
+    serial build, which the cache once served in its place, starts none. A fresh process, so that no
+    earlier parallel call in this one has started it."""
+    code = textwrap.dedent(
+        """
+        import numba, numpy as np, estimators
+        from estimators.exact_numba import SERIAL_BELOW
+        est = estimators.create("exact-numba")
+        rng = np.random.default_rng(0)
+        def batch(B):
+            psi = np.concatenate([rng.normal(0, 0.2, (B, 18)), rng.uniform(2, 4, (B, 9))], axis=1)
+            return psi, rng.uniform(-0.3, 0.3, (B, 3)), rng.uniform(-1, 1, B)
+        est.propagate(*batch(SERIAL_BELOW - 1), 0.05)
+        try:
+            print("small:", numba.threading_layer())
+        except ValueError:
+            print("small: no threads")
+        est.propagate(*batch(SERIAL_BELOW), 0.05)
+        print("big:", numba.threading_layer())
+        """
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    small, big = out.stdout.strip().splitlines()
+    assert small == "small: no threads" and big.startswith("big: ") and big != "big: "
