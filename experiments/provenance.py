@@ -53,22 +53,26 @@ def source_sha256() -> str:
 
 def code_state() -> dict:
     """The code a result was computed with: visloss's version, the git commit and dirtiness, the source hash."""
+    return {"visloss": package_version("visloss"), **git_state(), "source_sha256": source_sha256()}
+
+
+def package_version(name: str) -> str | None:
+    """The installed version of distribution ``name``, ``None`` if it is not installed."""
     try:
-        version = metadata.version("visloss")
+        return metadata.version(name)
     except metadata.PackageNotFoundError:
-        version = None
-    return {"visloss": version, **git_state(), "source_sha256": source_sha256()}
+        return None
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS tells it, else all of them)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def versions() -> dict:
     """Python, platform and the version of each of :data:`PACKAGES` (``None`` if not installed)."""
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for name in PACKAGES:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    return out
+    return {"python": platform.python_version(), "platform": platform.platform(),
+            **{name: package_version(name) for name in PACKAGES}}
 
 
 def json_safe(obj: Any) -> Any:

@@ -28,22 +28,14 @@ DT = 0.05
 
 def machine() -> dict:
     """What the timings were taken on: CPU model, cores (all, and those this process may use), versions."""
-    from importlib import metadata
-
     model = None
     try:
         with open("/proc/cpuinfo") as fh:
             model = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), None)
     except OSError:
         pass
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    out = {"cpu": model or platform.processor() or platform.machine(), "cores": os.cpu_count(), "usable_cores": usable}
-    for name in ("numpy", "jax", "numba"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    return out
+    return {"cpu": model or platform.processor() or platform.machine(), "cores": os.cpu_count(),
+            "usable_cores": provenance.usable_cores(), **{n: provenance.package_version(n) for n in ("numpy", "jax", "numba")}}
 
 
 def machine_line(m: dict) -> str:

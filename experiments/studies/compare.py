@@ -30,7 +30,6 @@ from __future__ import annotations
 import csv
 import math
 import multiprocessing
-import os
 import shutil
 import signal
 import sys
@@ -152,8 +151,7 @@ def pool_size(workers: int | None, new_runs: int) -> int:
     core but at least two runs per process (each pays ~1 s of imports), and 1 (in this process) below that."""
     if workers is not None:
         return max(1, min(workers, new_runs))
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    n = min(cores, new_runs // 2)
+    n = min(provenance.usable_cores(), new_runs // 2)
     return n if n >= 2 else 1
 
 
