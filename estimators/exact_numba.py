@@ -111,37 +111,21 @@ def _loop_serial(psi, qdot, theta, dt, Dx, Cx, Cy, f, out, flags):
 @numba.njit("Tuple((float64[::1], boolean))(float64[::1], float64[::1], float64, float64, float64, float64, float64, float64)",
             cache=True, error_model="numpy")
 def _flow_single(psi, qdot, theta, dt, Dx, Cx, Cy, f):
-    """:func:`estimators.exact.exact_flow_single` on arrays, with the checks of ``propagate`` folded in.
+    """One sample through :func:`_flow_sample`, with the checks of ``propagate`` folded in.
 
     Returns ``(psi1, ok)``; ``ok`` is False when an input is not finite, a depth is not > 0, ``dt`` is
     not > 0, the depth screen cannot clear the period, or the result leaves the domain: the caller then
-    takes the checked array path, which names the cause.
+    takes the checked array path, which names the cause. (The kernel's operations are those of
+    :func:`estimators.exact.exact_flow_single` with the factors of each product and sum in the other
+    order, which rounds alike: the same bits.)
     """
     n3 = psi.shape[0]
-    out = np.empty(n3)
+    out = np.empty((1, n3))
     v, w, p = qdot[0], qdot[1], qdot[2]
     if n3 == 0 or n3 % 3 != 0 or not (dt > 0.0 and math.isfinite(v + w + p + theta + dt)):
-        return out, False
-    n = n3 // 3
-    ca, sa, bz, by, A, gnorm = _coefficients(v, w, p, theta, dt, Dx, Cx, Cy, _sin, _cos, _sinc)
-    k1 = abs(A) * dt - 1.0
-    k2 = abs(A) * dt / f
-    k0 = (abs(v) + abs(w) * abs(Dx) + abs(A) * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)) * dt
-    saf, sa_f, fby = sa * f, sa / f, f * by
-    for i in range(n):
-        X, Y, z = psi[2 * i], psi[2 * i + 1], psi[2 * n + i]
-        if not (z > 0.0 and math.isfinite(X + Y + z)):
-            return out, False
-        # exact_flow_single's operations in its order: the same bits
-        z1 = z * (ca + sa_f * Y) + bz
-        if z1 <= k0 + z * (k1 + k2 * abs(Y)) or z1 <= 0.0:
-            return out, False
-        X1 = X * z / z1
-        Y1 = (z * (ca * Y - saf) + fby) / z1
-        if not math.isfinite(X1 + Y1 + z1):
-            return out, False
-        out[2 * i], out[2 * i + 1], out[2 * n + i] = X1, Y1, z1
-    return out, True
+        return out[0], False
+    flag = _flow_sample(0, v, w, p, theta, dt, psi.reshape(1, n3), Dx, Cx, Cy, f, out)
+    return out[0], flag == 0
 
 
 def exact_flow_compiled(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray:
