@@ -122,28 +122,25 @@ COMPARISON_DPI = 100
 
 
 def comparison_figure_jobs(logs: dict, scenario_list: list[Scenario], rows: list[dict]) -> list[tuple]:
-    """The figures of :func:`comparison_figures`, each as ``(stem, kind, args)`` for :func:`draw_comparison_figure`:
-    independent of one another, so that a process pool can draw them side by side."""
+    """The figures of :func:`comparison_figures`, each as ``(stem, function, args)`` for
+    :func:`draw_comparison_figure`: independent of one another, so that a process pool can draw them side
+    by side (module-level functions travel to it by name)."""
     jobs = []
     for sc in scenario_list:
         runs = [(name, log) for (scn, name), log in logs.items() if scn == sc.name]
         if runs:
-            jobs.append((f"errors_{sc.name}", "errors", (runs, sc)))
-            jobs.append((f"trajectories_{sc.name}", "trajectories", (runs, sc)))
+            jobs.append((f"errors_{sc.name}", _errors_figure, (runs, sc)))
+            jobs.append((f"trajectories_{sc.name}", _trajectories_figure, (runs, sc)))
             if "exact" in dict(runs):
-                jobs.append((f"paper_layout_{sc.name}", "paper", (dict(runs)["exact"], sc)))
-    jobs.append(("bars", "bars", (rows,)))
+                jobs.append((f"paper_layout_{sc.name}", paper_figure, (dict(runs)["exact"], sc)))
+    jobs.append(("bars", _bars_figure, (rows,)))
     return jobs
-
-
-_DRAW = {"errors": lambda *a: _errors_figure(*a), "trajectories": lambda *a: _trajectories_figure(*a),
-         "paper": lambda *a: paper_figure(*a), "bars": lambda *a: _bars_figure(*a)}
 
 
 def draw_comparison_figure(job: tuple, out: Path, formats: tuple[str, ...] = ("png",)) -> list[Path]:
     """Draw and save one job of :func:`comparison_figure_jobs`; the paths written."""
-    stem, kind, args = job
-    return save_figure(_DRAW[kind](*args), Path(out), stem, dpi=COMPARISON_DPI, formats=formats)
+    stem, draw, args = job
+    return save_figure(draw(*args), Path(out), stem, dpi=COMPARISON_DPI, formats=formats)
 
 
 def comparison_figures(logs: dict, scenario_list: list[Scenario], rows: list[dict], out: Path,
