@@ -29,7 +29,7 @@ To implement a new estimator
    it is called once per sample with ``B = 1``. The public ``propagate``
    checks inputs and results around it; never override ``propagate`` itself
    (a fast path for one sample is the ``_propagate_one`` hook, with
-   ``single_sample_path = True`` or ``"arrays"``).
+   ``single_sample_path = True`` or ``"raw"``).
 3. Optionally accept options as keyword arguments in ``__init__`` (call
    ``super().__init__(geometry=..., f=...)`` first), and validate them with
    errors that name the option (``estimators._checks`` has the checks).
@@ -154,8 +154,9 @@ class Estimator:
     #: landmark is seen, it starts from a guess and learns them).
     learns_depth: ClassVar[bool] = False
     #: How :meth:`_propagate_one` takes one sample, if it gives a fast path: ``True`` for a screened
-    #: sample as Python floats, ``"arrays"`` for contiguous, writable float64 arrays screened for type
-    #: only (the hook then answers ``None`` unless inputs and result are finite with ``z > 0``, ``dt > 0``).
+    #: sample as Python floats, ``"raw"`` for the arguments as the caller gave them (the hook then screens
+    #: types and values itself and answers ``None`` unless inputs and result are finite with ``z > 0``,
+    #: ``dt > 0``).
     single_sample_path: ClassVar[bool | str] = False
 
     def __init__(
@@ -211,11 +212,10 @@ class Estimator:
         Raises ``ValueError`` naming the parameter for bad input, and
         :class:`DepthCrossingError` if a depth reaches 0 within the period.
         """
-        if self.single_sample_path == "arrays":
-            if single_sample_arrays(psi, qdot, theta, dt):
-                out = self._propagate_one(psi, qdot, float(theta), float(dt))
-                if out is not None:
-                    return out
+        if self.single_sample_path == "raw":
+            out = self._propagate_one(psi, qdot, theta, dt)
+            if out is not None:
+                return out
         elif self.single_sample_path:
             args = screen_single_sample(psi, qdot, theta, dt)
             if args is not None:
@@ -248,10 +248,10 @@ class Estimator:
         """Optional fast path for one sample (see ``single_sample_path``).
 
         With ``single_sample_path = True``: ``psi`` and ``qdot`` are lists of finite Python floats
-        (``z > 0``, ``dt > 0``); returns the propagated ``psi`` as a list. With ``"arrays"``: ``psi``
-        ``(3n,)`` and ``qdot`` ``(3,)`` are C-contiguous, writable float64 arrays, not yet checked for finiteness;
-        returns a new array that the caller may keep. Either returns ``None`` to take the checked array
-        path, which reports what is wrong.
+        (``z > 0``, ``dt > 0``); returns the propagated ``psi`` as a list. With ``"raw"``: the four
+        arguments exactly as ``propagate`` got them, of any type and not checked at all; returns a new
+        array that the caller may keep. Either returns ``None`` to take the checked array path, which
+        reports what is wrong.
         """
         return None
 

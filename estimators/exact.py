@@ -69,10 +69,11 @@ import math
 
 import numpy as np
 
-from estimators._checks import DepthCrossingError, check_result, in_domain
+from estimators._checks import DepthCrossingError, check_result, in_domain, screen_single_sample
 from estimators.base import Estimator
 
 _DENSE_SUBINTERVALS = 64
+_F64 = np.dtype(np.float64)  # `is` on it is the cheapest dtype test
 
 
 def sinc_scalar(u: float) -> float:
@@ -194,15 +195,31 @@ def _apply_map(p, o, qdot, theta, dt, Dx, Cx, Cy, f, suspect):
     o[...] = pT.T
 
 
-def exact_flow_single(psi: list, qdot, theta: float, dt: float, Dx, Cx, Cy, f) -> list | None:
-    """One sample of :func:`exact_flow` on Python floats (``psi`` a list of ``3n`` floats).
+def exact_flow_single(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray | None:
+    """One sample of :func:`exact_flow` on Python floats, its arguments as ``propagate`` got them.
 
-    The same map, without numpy's per-call overhead, which dominates at
-    ``n = 9``. Returns ``None`` when the depth screen cannot prove ``z > 0``
-    over the period, so that the caller takes the array path, which reports it.
+    The same map, without numpy's per-call overhead, which dominates at ``n = 9``. The closed loop's
+    types (``psi`` ``(3n,)`` and ``qdot`` ``(3,)`` float64 arrays, ``theta`` and ``dt`` floats) go
+    straight to lists; others through :func:`~estimators._checks.screen_single_sample`. Returns a new
+    array, or ``None`` when an input is not accepted as it is, the depth screen cannot prove ``z > 0``
+    over the period, or the result overflows: the caller then takes the checked array path, which
+    reports it.
     """
-    n = len(psi) // 3
-    v, w, p = qdot
+    if (type(psi) is np.ndarray and psi.dtype is _F64 and psi.ndim == 1 and type(qdot) is np.ndarray
+            and qdot.dtype is _F64 and qdot.shape == (3,) and isinstance(theta, float) and isinstance(dt, float)):
+        psi, (v, w, p) = psi.tolist(), qdot.tolist()
+        theta, dt = float(theta), float(dt)  # numpy.float64 would carry numpy scalars through the map
+        n3 = len(psi)
+        n2 = 2 * (n3 // 3)
+        # NaN and inf survive a sum; an overflow to inf only sends us to the array path.
+        if not (n2 and n3 % 3 == 0 and math.isfinite(sum(psi) + v + w + p + theta + dt) and dt > 0.0 and min(psi[n2:]) > 0.0):
+            return None
+    else:
+        args = screen_single_sample(psi, qdot, theta, dt)
+        if args is None:
+            return None
+        psi, (v, w, p), theta, dt = args
+        n2 = 2 * (len(psi) // 3)
     ca, sa, bz, by, A, gnorm = flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, math.sin, math.cos, sinc_scalar)
     # Depth screen of check_depth_within_period, per point: z + z1 > (L0 + |A| z (1 + |Y| / f)) dt,
     # rearranged as z1 > k0 + z (k1 + k2 |Y|).
@@ -210,16 +227,18 @@ def exact_flow_single(psi: list, qdot, theta: float, dt: float, Dx, Cx, Cy, f) -
     k2 = abs(A) * dt / f
     k0 = (abs(v) + abs(w) * abs(Dx) + abs(A) * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)) * dt
     saf, sa_f, fby = sa * f, sa / f, f * by
-    out = psi[:]  # written in place, point by point (measured faster than slices or comprehensions)
-    for i in range(n):
-        X, Y, z = psi[2 * i], psi[2 * i + 1], psi[2 * n + i]
+    i = 0
+    # in place on the list, point by point (measured faster than slices, zips or comprehensions)
+    for z in psi[n2:]:
+        Y = psi[i + 1]
         z1 = z * (ca + sa_f * Y) + bz
         if z1 <= k0 + z * (k1 + k2 * abs(Y)) or z1 <= 0.0:
             return None
-        out[2 * i] = X * z / z1
-        out[2 * i + 1] = (z * (ca * Y - saf) + fby) / z1
-        out[2 * n + i] = z1
-    return out if math.isfinite(sum(out)) else None  # an overflow: the array path reports it
+        psi[i] = psi[i] * z / z1
+        psi[i + 1] = (z * (ca * Y - saf) + fby) / z1
+        psi[n2 + (i >> 1)] = z1
+        i += 2
+    return np.array(psi, _F64) if math.isfinite(sum(psi)) else None  # an overflow: the array path reports it
 
 
 def check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, rows):
@@ -275,7 +294,9 @@ class ExactEstimator(Estimator):
     provides_covariance = False
     result_checked = True  # exact_flow checks each block's result while it is in cache
 
-    single_sample_path = True  # one sample on Python floats: ~5x less overhead than the array path at n = 9
+    # One sample on Python floats, its arguments as given: the screen and the map in one pass cost
+    # ~5 us at n = 9, against ~30 us for the array path.
+    single_sample_path = "raw"
 
     def _propagate_one(self, psi, qdot, theta, dt):
         g = self.geometry

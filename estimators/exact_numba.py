@@ -43,7 +43,7 @@ import math
 import numba
 import numpy as np
 
-from estimators.base import check_psi_values, check_result
+from estimators.base import check_psi_values, check_result, single_sample_arrays
 from estimators.exact import ExactEstimator, check_depth_within_period, flow_coefficients, sinc_scalar
 
 #: Batches smaller than this run the single-threaded build of the loop.
@@ -158,12 +158,14 @@ class ExactNumbaEstimator(ExactEstimator):
     """
 
     name = "exact-numba"
-    single_sample_path = "arrays"
+    single_sample_path = "raw"
     inputs_checked = True  # the loop tests every entry of psi as it reads it (BAD_INPUT)
 
     def _propagate_one(self, psi, qdot, theta, dt):
+        if not single_sample_arrays(psi, qdot, theta, dt):
+            return None  # another layout or type: the checked array path, compiled too
         g = self.geometry
-        out, ok = _flow_single(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f)
+        out, ok = _flow_single(psi, qdot, float(theta), float(dt), g.Dx, g.Cx, g.Cy, self.f)
         return out if ok else None
 
     def _propagate(self, psi, qdot, theta, dt):

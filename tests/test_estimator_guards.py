@@ -120,7 +120,7 @@ def test_one_crossing_point_among_many_is_reported():
     est = _exact(BARE)
     # the other points alone: fine, exact, and cleared by the one-period screen (the float path answers)
     safe = np.delete(psi, [2 * 4, 2 * 4 + 1, 18 + 4])
-    assert exact_flow_single(safe.tolist(), qdot.tolist(), 0.0, dt, 0.0, 0.0, 0.0, 1.0) is not None
+    assert exact_flow_single(safe, qdot, 0.0, dt, 0.0, 0.0, 0.0, 1.0) is not None
     assert rel_err(est.propagate(safe, qdot, 0.0, dt), robot.geometric_flow(safe, qdot, 0.0, dt, BARE)) <= 1e-9
     truth = geometric_depths(psi, qdot, 0.0, np.linspace(0.0, dt, 2001), BARE, 1.0)
     assert (truth[:, np.arange(9) != 4] > 0.5).all() and truth[:, 4].min() < -1e-3 and truth[-1, 4] > 0
@@ -233,8 +233,8 @@ def test_one_period_screen_on_both_sides_of_its_bound(dense_rows):
     _, dense_below, z_below = _true_margins(below, qdot, theta, dt)
     assert dense_below[0] > 0.01 and z_below.min() > 0.01
     g, f = ODD, ODD_F
-    assert exact_flow_single(above.tolist(), qdot.tolist(), theta, dt, g.Dx, g.Cx, g.Cy, f) is not None
-    assert exact_flow_single(below.tolist(), qdot.tolist(), theta, dt, g.Dx, g.Cx, g.Cy, f) is None
+    assert exact_flow_single(above, qdot, theta, dt, g.Dx, g.Cx, g.Cy, f) is not None
+    assert exact_flow_single(below, qdot, theta, dt, g.Dx, g.Cx, g.Cy, f) is None
     est = _exact(g, f)
     for psi in (above, below):
         assert rel_err(est.propagate(psi, qdot, theta, dt), robot.geometric_flow(psi, qdot, theta, dt, g, f)) <= 1e-9
@@ -303,6 +303,68 @@ def test_one_sample_takes_the_float_path(monkeypatch):
     for psi, qdot, theta, dt in cases:
         out = est.propagate(psi, qdot, theta, dt)
         assert rel_err(out, robot.geometric_flow(psi, qdot, theta, dt, ODD, ODD_F)) <= 1e-9
+
+
+def test_float_path_gives_the_same_bits_for_every_argument_type(monkeypatch):
+    """The closed loop's types (float64 arrays, floats) go straight to lists; lists, tuples, ints,
+    numpy scalars and other dtypes of the same values go through the screen first. Both branches run
+    the same map: the same bits, and neither enters the array path."""
+    def no_array_path(*args, **kwargs):
+        raise AssertionError("the array path was taken for one well-formed sample")
+
+    monkeypatch.setattr(exact_mod, "exact_flow", no_array_path)
+    rng = np.random.default_rng(SEED)
+    est = _exact(ODD, ODD_F)
+    psi = _psi(rng.uniform(-0.5, 0.5, 9), rng.uniform(-0.5, 0.5, 9), rng.uniform(0.8, 4.0, 9))
+    qdot = np.array([0.3, -0.4, 0.25])
+    want = est.propagate(psi, qdot, 0.3, 0.05)
+    assert rel_err(want, robot.geometric_flow(psi, qdot, 0.3, 0.05, ODD, ODD_F)) <= 1e-9
+    variants = [
+        (psi, qdot, np.float64(0.3), np.float64(0.05)),
+        (psi, qdot.tolist(), 0.3, 0.05),
+        (psi, tuple(qdot), 0.3, 0.05),
+        (np.repeat(psi, 2)[::2], np.broadcast_to(qdot, (3,)), 0.3, 0.05),  # strided, and a read-only view
+    ]
+    for args in variants:
+        assert np.array_equal(est.propagate(*args), want), [type(a) for a in args]
+    # float32 qdot and an int period take the screen, with the values they hold
+    q32 = np.array([0.5, -0.25, 0.125], dtype=np.float32)  # exact in float32
+    assert np.array_equal(est.propagate(psi, q32, 0.3, 1), est.propagate(psi, q32.astype(float), 0.3, 1.0))
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_float_path_hands_every_non_finite_entry_to_the_array_path(bad):
+    """The float path never answers for a non-finite entry, wherever it is: it hands over, and the
+    array path's error names that entry (as for every estimator)."""
+    est = _exact(ODD, ODD_F)
+    psi = _psi([0.1, -0.2, 0.3], [0.2, 0.1, -0.1], [0.9, 1.5, 2.0])
+    qdot, theta, dt = np.array([0.3, 0.2, 0.1]), 0.1, 0.05
+    g = est.geometry
+    for j in range(psi.size):
+        p = psi.copy()
+        p[j] = bad
+        assert exact_flow_single(p, qdot, theta, dt, g.Dx, g.Cx, g.Cy, est.f) is None
+        with pytest.raises(ValueError, match=rf"psi\[{j}\]"):
+            est.propagate(p, qdot, theta, dt)
+    for j in range(3):
+        q = qdot.copy()
+        q[j] = bad
+        assert exact_flow_single(psi, q, theta, dt, g.Dx, g.Cx, g.Cy, est.f) is None
+        with pytest.raises(ValueError, match=rf"qdot\[{j}\]"):
+            est.propagate(psi, q, theta, dt)
+    for name, args in (("theta", (psi, qdot, bad, dt)), ("dt", (psi, qdot, theta, bad))):
+        assert exact_flow_single(*args, g.Dx, g.Cx, g.Cy, est.f) is None
+        with pytest.raises(ValueError, match=name):
+            est.propagate(*args)
+    for z in (0.0, -0.0, -1e-300, -2.0):  # depths at or behind the camera plane, and dt <= 0
+        p = psi.copy()
+        p[7] = z
+        assert exact_flow_single(p, qdot, theta, dt, g.Dx, g.Cx, g.Cy, est.f) is None
+    assert exact_flow_single(psi, qdot, theta, 0.0, g.Dx, g.Cx, g.Cy, est.f) is None
+    assert exact_flow_single(psi, qdot, theta, -0.05, g.Dx, g.Cx, g.Cy, est.f) is None
+    for shape in ((0,), (4,), (8,), (2, 3)):  # not 3n entries, or not one sample
+        assert exact_flow_single(np.ones(shape), qdot, theta, dt, g.Dx, g.Cx, g.Cy, est.f) is None
+    assert exact_flow_single(psi, qdot[:2], theta, dt, g.Dx, g.Cx, g.Cy, est.f) is None
 
 
 @pytest.mark.parametrize("shared_inputs", [False, True], ids=["per-sample", "shared"])
