@@ -153,7 +153,7 @@ class ExactNumbaEstimator(ExactEstimator):
     """The exact flow of ``exact``, compiled by numba into one threaded loop; same bits as ``exact``.
 
     Its properties are ``exact``'s. One sample takes the compiled :func:`_flow_single` on the arrays as
-    given (about 1 us, against ~7 us for ``exact``'s path on Python floats); a batch takes the threaded
+    given (about 1.7 us, against ~6 us for ``exact``'s path on Python floats); a batch takes the threaded
     loop, which checks every result (finite, ``z > 0``) as it writes it, as ``exact_flow`` does per block.
     """
 
