@@ -68,11 +68,14 @@ def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None, slo
     rows = []
     for label, est in contenders:
         B = batch_for(est, batch, slow_batch)
-        warm = B if est.properties()["batched"] else 1  # XLA compiles per shape
-        est.propagate(P[:warm], Q[:warm], TH[:warm], DT)  # compilation (XLA, numba's cache) is not timed
+        # The single step first, before a batch has started a thread pool (numba's OpenMP, XLA's)
+        # whose workers could share the cores with the timed thread.
+        est.propagate(psi, qdot, theta, DT)  # a compiled single path loads on its first call
         single = provenance.median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=20)
         repeat = max(1, min(2000, int(0.05 / single)))
         single = provenance.median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=repeat)
+        warm = B if est.properties()["batched"] else 1  # XLA compiles per shape
+        est.propagate(P[:warm], Q[:warm], TH[:warm], DT)  # compilation (XLA, numba's cache) is not timed
         times = [provenance.median_time(lambda: est.propagate(P[:B], Q[:B], TH[:B], DT), repeat=1, rounds=1)
                  for _ in range(5 if B >= 10_000 else 3)]
         batched, fastest = float(np.median(times)) / B, min(times) / B
