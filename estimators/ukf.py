@@ -16,6 +16,21 @@ from estimators.base import EstimatorState, Measurement
 from estimators.ekf import EKFEstimator, remember
 
 
+def joseph_update(P: np.ndarray, K: np.ndarray, idx: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The posterior covariance ``(I - K H) P (I - K H)' + K R K'`` for ``H`` the selection of entries ``idx``.
+
+    filterpy's UKF returns ``P - K S K'``, which loses definiteness when the update shrinks an
+    ill-conditioned covariance by many orders (a prior with eigenvalues from 2e-12 to 0.036, after a
+    loss with a jittered period, gave a smallest eigenvalue of -8.6e-10 for a largest of 2e-9). With
+    ``h`` linear the two are equal in exact arithmetic; the Joseph form (filterpy's EKF uses it) is a
+    sum of positive semi-definite terms, so rounding leaves it indefinite only at its own ulp level.
+    """
+    I_KH = np.eye(P.shape[0])
+    I_KH[:, idx] -= K
+    out = I_KH @ P @ I_KH.T + K @ R @ K.T
+    return 0.5 * (out + out.T)
+
+
 class _ExactFlowUKF(UnscentedKalmanFilter):
     """filterpy's UKF with its sigma points sent through the exact flow in one batched call."""
 
@@ -72,4 +87,4 @@ class UKFEstimator(EKFEstimator):
         ukf.sigmas_f = ukf.points_fn.sigma_points(ukf.x, ukf.P)  # what predict() leaves for update()
         ukf.update(values, R=R)
         nis = float(ukf.y @ ukf.SI @ ukf.y)
-        return self._finish(state, ukf.x, ukf.P, nis, idx.size, seen=measurement.z is None)
+        return self._finish(state, ukf.x, joseph_update(P, ukf.K, idx, R), nis, idx.size, seen=measurement.z is None)

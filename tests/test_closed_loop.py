@@ -19,10 +19,12 @@ import pytest
 import estimators
 from experiments.sim import metrics
 from experiments import cli
-from experiments.sim import closed_loop
+from experiments.sim import closed_loop, overrides
 from experiments.sim import scenario as scenarios
 from experiments.sim.runlog import RunLog
 from experiments.sim.scenario import ScenarioError
+
+from helpers import SEED
 
 PAPER_TOML = scenarios.SCENARIO_DIR / "paper-sim.toml"
 PAPER_DATA = tomllib.loads(PAPER_TOML.read_text())
@@ -379,3 +381,32 @@ def test_estimator_is_warmed_before_the_timed_loop():
     reference = closed_loop.run(dataclasses.replace(sc, max_steps=3), "exact")
     for key, value in reference.arrays.items():
         np.testing.assert_array_equal(log.arrays[key], value, err_msg=key)
+
+
+def test_actual_period_is_a_clipped_normal_draw():
+    """robot.sim.clock: nominal plus the generator's normal draw, as drawn, unless it leaves [0.1, 1.9] x
+    nominal; at the largest jitter a scenario accepts (just under T / 3) 0.1-0.2 % of the unclipped
+    draws are negative periods, and none of the clipped ones."""
+    from robot.sim.clock import actual_period
+
+    T, jitter = 0.05, 0.05 / 3 - 1e-6
+    raw = T + np.random.default_rng(SEED).normal(0.0, jitter, 100_000)
+    got = actual_period(T, jitter, np.random.default_rng(SEED), 100_000)
+    assert 0.0005 < (raw <= 0).mean() < 0.003
+    inside = (raw >= 0.1 * T) & (raw <= 1.9 * T)
+    assert np.array_equal(got[inside], raw[inside])
+    assert np.array_equal(got[raw < 0.1 * T], np.full((raw < 0.1 * T).sum(), 0.1 * T))
+    assert np.array_equal(got[raw > 1.9 * T], np.full((raw > 1.9 * T).sum(), 1.9 * T))
+    rng_a, rng_b = np.random.default_rng(SEED), np.random.default_rng(SEED)
+    one = [actual_period(T, jitter, rng_a) for _ in range(2000)]
+    assert all(type(x) is float for x in one)
+    assert np.array_equal(one, actual_period(T, jitter, rng_b, 2000))
+    assert actual_period(T, 0.0, rng_a) == T and actual_period(T, 0.0, rng_a, 5) == T  # draws nothing
+
+
+def test_time_never_runs_backwards_at_the_largest_jitter():
+    """paper-sim at a jitter of 0.0166 s on 50 ms, seed 0: an unclipped draw made one period -1.6 ms
+    long (the platform moved backwards in time); every period is now >= 5 ms."""
+    sc = overrides.apply(scenarios.load("paper-sim").source, ["seed=0", "sample_period_jitter=0.0166", "max_steps=300"])
+    t = np.asarray(closed_loop.run(sc, "exact").arrays["t"])
+    assert t.size == 300 and np.diff(t).min() >= 0.1 * 0.05

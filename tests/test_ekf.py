@@ -295,6 +295,10 @@ def test_consistency_closed_loop_exp_like_reduced():
     assert lo < c["nis_mean"] < hi, (c["nis_mean"], lo, hi)
 
 
+def _symmetric(P):
+    return 0.5 * (P + P.T)
+
+
 def _spd(P) -> bool:
     try:
         np.linalg.cholesky(P)
@@ -347,6 +351,36 @@ def test_update_keeps_an_ill_conditioned_covariance_positive_definite():
     out = est.update(state, Measurement(s=s + 1e-9, R=R))
     assert _spd(out.cov)
     assert _spd(est.predict(out, qdot, 0.1, 0.05).cov)
+
+
+def test_ukf_update_of_a_recorded_ill_conditioned_prior_stays_positive_definite():
+    """A prior recorded in a closed loop (n = 9, a 100-step loss with a 0.0166 s period jitter; its
+    eigenvalues run from 2e-12 to 0.036) updated with every feature and depth measured. filterpy's
+    ``P - K S K'`` gives a smallest eigenvalue of -5.7e-10 here, and the run stopped on the next
+    step's covariance check; the Joseph form is positive definite and is the Kalman posterior."""
+    from pathlib import Path
+
+    from robot.geometry import RobotGeometry
+
+    data = np.load(Path(__file__).parent / "data" / "ukf_ill_conditioned_prior.npz")
+    geometry = RobotGeometry(Dx=0.1, Cx=0.05, Cy=0.02)
+    est = estimators.create("ukf", geometry=geometry)
+    state, meas = EstimatorState(psi=data["psi"], cov=data["cov"]), Measurement(s=data["s"], z=data["z"])
+    out = est.update(state, meas)
+    assert _spd(out.cov)
+    est.predict(out, np.array([0.34, 0.0, 0.0]), 0.0, 0.05)  # where the run used to stop
+    # against the information form, in the filter's coordinates (inverse depth): P1^-1 = P^-1 + R^-1
+    idx, _, R, _, P = est._update_inputs(state, meas)
+    assert idx.size == P.shape[0]  # everything measured: H = I
+    want = np.linalg.inv(np.linalg.inv(P) + np.linalg.inv(R))
+    got = est._to_filter(out.psi, out.cov)[1]
+    assert np.abs(got - want).max() <= 1e-9 * np.abs(want).max()  # 5e-12 observed
+    # the case stays hard: with the exact gain, both textbook forms lose definiteness; Joseph's keeps it
+    from estimators.ukf import joseph_update
+
+    K = P @ np.linalg.inv(P + R)
+    assert not _spd(_symmetric(P - K @ (P + R) @ K.T)) and not _spd(_symmetric(P - K @ P))
+    assert _spd(joseph_update(P, K, idx, R))
 
 
 @pytest.mark.slow

@@ -38,6 +38,7 @@ from experiments.sim.tuning import create_estimator
 from robot.interaction import interaction_matrix
 from robot.landmark import split_psi
 from robot.obstacle_tracking import advance as advance_track, track_obstacle
+from robot.sim.clock import actual_period
 from robot.sim.encoders import Encoders
 from robot.sim.platform import PlatformState
 
@@ -110,7 +111,7 @@ class _Loop:
         """
         sc, T = self.sc, self.sc.sample_period
         # The actual period jitters around the nominal one, which is all the estimator knows.
-        T_actual = T + float(self.rng.normal(0.0, sc.sample_period_jitter)) if sc.sample_period_jitter else T
+        T_actual = actual_period(T, sc.sample_period_jitter, self.rng)
         self.platform = self.platform.advance(applied, T_actual)
         q_meas = self.encoders.read_velocity(applied, self.rng)
         self.t += T_actual

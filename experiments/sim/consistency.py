@@ -29,6 +29,7 @@ from experiments.sim.tuning import create_estimator
 from experiments.sim.open_loop import synthetic_motion
 from robot.kinematics import move
 from robot.landmark import camera_coordinates, join_psi, project, split_psi
+from robot.sim.clock import actual_period
 from robot.sim.encoders import Encoders
 
 #: The wrong start guess of the study: the true mean depth at the start times this.
@@ -242,7 +243,7 @@ def _open_loop_run(sc, est, motion, enc, rng, visible_steps: int, depth: str, ji
             e_run.append(_nees(psi - state.psi, state.cov))
         q = motion.qdot[k]
         q_meas = enc.read_velocity(q, rng)
-        T_actual = T + float(rng.normal(0.0, jitter)) if jitter else T
+        T_actual = actual_period(T, jitter, rng)
         state = est.predict(state, q_meas, theta, T)
         pose, theta = move(pose, theta, q, T_actual)
     return e_run, converged_at

@@ -21,6 +21,7 @@ from estimators.base import DepthCrossingError
 from experiments.sim import closed_loop
 from experiments.sim.metrics import loss_windows
 from experiments.sim.scenario import Calibration, Scenario
+from robot.sim.clock import actual_period
 from robot.sim.encoders import EncoderModel, Encoders
 from robot.landmark import project
 from robot.kinematics import move
@@ -114,7 +115,7 @@ def reconstruct(scenario: Scenario, estimator, motion: Motion, sources: ErrorSou
         q_true = motion.qdot[k]
         q_meas = np.array([e.read_velocity(q_true, rng) for e in encoders])
         theta_meas = np.array([e.read_pan(th, rng) for e, th in zip(encoders, theta)])
-        T_actual = motion.T + (rng.normal(0.0, sources.sample_period_jitter, B) if sources.sample_period_jitter else 0.0)
+        T_actual = actual_period(motion.T, sources.sample_period_jitter, rng, B)
         pose, theta = move(pose, theta, np.tile(q_true, (B, 1)), np.broadcast_to(T_actual, (B,)))
         s, z = features(pose, theta)
         if alive.any():

@@ -22,7 +22,7 @@ steps after the control starts switching back from the avoidance,
 ``mu_coll`` falling below 0.5, until the run ends, as in Fig. 6) and
 the arrays of tables ``[[walls]]``, ``[[circles]]``, ``[[failures]]``.
 ``sample_period_jitter`` is the standard deviation (s) of the actual period
-around the nominal one, which is all the robot knows. ``experiments/scenarios/*.toml`` are
+around the nominal one, which is all the robot knows (:mod:`robot.sim.clock`). ``experiments/scenarios/*.toml`` are
 the built-in ones; any field left out takes the default of the dataclass
 it fills. A wrong or unknown field is reported with its name and the
 expected type before anything runs.

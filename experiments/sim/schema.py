@@ -64,7 +64,7 @@ DOCS: dict[tuple[str, str], tuple[str, str, str]] = {
     ("", "depth"): ("", "oracle, fixed, ekf", "where the estimator's depths come from while the landmark is seen"),
     ("", "depth_guess"): ("m", "> 0", "the guessed landmark depth, required by depth = fixed and ekf"),
     ("", "measurement"): ("", "geometric, image", "exact projections (with noise), or rendered frames through the pipeline of Fig. 5"),
-    ("", "sample_period_jitter"): ("s", "[0, sample_period / 3)", "standard deviation of the actual period around the nominal one"),
+    ("", "sample_period_jitter"): ("s", "[0, sample_period / 3)", "standard deviation of the actual period around the nominal one (a normal draw, clipped to [0.1, 1.9] x sample_period)"),
     ("robot", "Dx"): ("m", "!= 0", "eq. (1): distance from the wheel axis to the pan axis along x_M"),
     ("robot", "Cx"): ("m", "", "eq. (1): camera centre from the pan axis, along the camera's optical axis"),
     ("robot", "Cy"): ("m", "", "eq. (1): camera centre from the pan axis, sideways"),
