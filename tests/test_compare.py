@@ -140,6 +140,13 @@ def test_a_users_scenario_file_and_a_bad_one(tmp_path):
         compare.main(cli.build_parser().parse_args(["compare", "--scenario", str(bad), "--out", str(tmp_path / "never")]))
     assert cli.main(["compare", "--scenario", str(bad), "--out", str(tmp_path / "never"), "--no-progress"]) == 2
     assert not (tmp_path / "never").exists()  # reported before anything ran
+    # two files with one name would write one run folder and one figure: refused, naming it, before running
+    other = tmp_path / "other.toml"
+    other.write_text(src.replace('name = "paper-sim"', 'name = "mine"').replace("seed = 0", "seed = 1"))
+    with pytest.raises(compare.scenarios.ScenarioError, match=r"^two scenarios are named 'mine'"):
+        compare.main(cli.build_parser().parse_args(["compare", "--scenario", str(good), "--scenario", str(other),
+                                                    "--out", str(tmp_path / "never")]))
+    assert not (tmp_path / "never").exists()
 
 
 def test_ts_study_slopes(tmp_path):

@@ -839,3 +839,56 @@ def test_one_occluded_point_is_named():
     data["circles"] = [{"center": [3.25, 2.5], "radius": 0.2}]
     with pytest.raises(ScenarioError, match=r"^landmark point 1 is occluded at the start: every point must be seen"):
         scenarios.from_dict(data)
+
+
+# --------------------------------------------------------------------------------------------
+# non-finite numbers, seeds and names (found by fuzzing scenario files)
+# --------------------------------------------------------------------------------------------
+
+NON_FINITE = [
+    ("camera.feature_noise_px", math.inf, r"^camera\.feature_noise_px must be a finite number, got inf$"),
+    ("sample_period", math.inf, r"^sample_period must be a finite number, got inf$"),
+    ("success_threshold_px", math.inf, r"^success_threshold_px must be a finite number, got inf$"),
+    ("stop_threshold_px", math.inf, r"^stop_threshold_px must be a finite number, got inf$"),
+    ("encoders", {"velocity_noise_std": [math.nan, 0.0, 0.0]}, r"^\[encoders\]: velocity_noise_std must be a finite number"),
+    ("encoders", {"drift": [0.0, -math.inf, 0.0]}, r"^\[encoders\]: drift must be a finite number"),
+    ("encoders", {"pan_noise_std": math.nan}, r"^\[encoders\]: pan_noise_std must be a finite number, got pan_noise_std = nan$"),
+    ("sonar", {"noise_std": math.nan}, r"^\[sonar\]: noise_std must be a finite number"),
+    ("sonar", {"cluster": math.nan}, r"^\[sonar\]: cluster must be a finite number"),
+    ("calibration", {"Dx": math.nan}, r"^\[calibration\]: Dx must be a finite number"),
+    ("start.pan", math.nan, r"^start\.pan must be a finite number, got nan$"),
+    ("goal.pose", [4.8, math.nan, 0.0], r"^goal\.pose\[1\] must be a finite number, got nan$"),
+    ("landmark.center", [6.0, 0.0, math.inf], r"^landmark\.center\[2\] must be a finite number, got inf$"),
+    ("landmark.width", math.nan, r"^landmark\.width must be a finite number, got nan$"),
+    ("landmark.normal_angle", -math.inf, r"^landmark\.normal_angle must be a finite number, got -inf$"),
+    ("circles.0.center", [3.4, math.nan], r"^\[circles\[0\]\]: center must be a finite number"),
+]
+
+
+@pytest.mark.parametrize("path,value,pattern", NON_FINITE, ids=[c[0] for c in NON_FINITE])
+def test_non_finite_numbers_are_refused_naming_the_field(path, value, pattern):
+    """TOML's nan and inf: each refused before the run, naming the field (they used to run as noise-free, or
+    fail mid-run naming psi or qdot)."""
+    refused(pattern, **{path: value})
+
+
+def test_seed_and_name_are_checked():
+    refused(r"^seed must be >= 0, got -1$", seed=-1)
+    assert build(seed=2**40).seed == 2**40
+    for bad in ("", ".", "..", "../../escaped", "runs/a", "a\\b", "tab\there"):
+        refused(r"^name must be a plain name \(it names results' folders", name=bad)
+    for good in ("paper sim (v2)", "exp-like_3", "..trailing.dots.."):
+        assert build(name=good).name == good
+
+
+def test_noise_and_cluster_checks_of_the_python_api():
+    """The dataclasses refuse NaN too (`x < 0` let it through, and NaN noise then ran as no noise)."""
+    for kwargs, name in (({"pan_noise_std": math.nan}, "pan_noise_std"), ({"velocity_noise_std": (0.0, math.nan, 0.0)},
+                         "velocity_noise_std"), ({"drift": (math.inf, 0.0, 0.0)}, "drift")):
+        with pytest.raises(ValueError, match=rf"^{name} must be"):
+            EncoderModel(**kwargs)
+    for kwargs, name in (({"noise_std": math.nan}, "noise_std"), ({"cluster": math.nan}, "cluster"),
+                         ({"cluster": -0.01}, "cluster"), ({"noise_std": math.inf}, "noise_std")):
+        with pytest.raises(ValueError, match=rf"^{name} must be a finite number >= 0"):
+            SonarRing(**kwargs)
+    assert SonarRing(cluster=0.0).cluster == 0.0 and EncoderModel(drift=(-0.01, 0.0, 0.0)).drift[0] == -0.01

@@ -37,7 +37,6 @@ import typing
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -52,13 +51,13 @@ from robot.sim.sonar import SonarRing
 from robot.sim.vision import CameraSensor, ImageFailure
 from robot.sim.world import CircularObstacle, Wall, World
 
+from experiments.sim.toml_values import (  # noqa: F401  (ScenarioError: this module's error)
+    ScenarioError, coerce as _coerce, finite as _finite, table as _table, vector as _vector,
+)
+
 SCENARIO_DIR = Path(__file__).parent.parent / "scenarios"
 MEASUREMENTS = ("geometric", "image")
 DEPTH_SOURCES = ("oracle", "fixed", "ekf")
-
-
-class ScenarioError(ValueError):
-    """A scenario field is missing, unknown, of the wrong type or out of range."""
 
 
 class ScenarioWarning(UserWarning):
@@ -156,39 +155,6 @@ def load(name_or_path: str | Path) -> Scenario:
     return from_dict(data)
 
 
-def _coerce(where: str, value: Any, kind) -> Any:
-    origin = typing.get_origin(kind)
-    if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{where} must be a number, got {value!r}")
-        return float(value)
-    if kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{where} must be an integer, got {value!r}")
-        return value
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise ScenarioError(f"{where} must be true or false, got {value!r}")
-        return value
-    if kind is str:
-        if not isinstance(value, str):
-            raise ScenarioError(f"{where} must be a string, got {value!r}")
-        return value
-    if origin is tuple:
-        args = typing.get_args(kind)
-        if not isinstance(value, list) or len(value) != len(args):
-            raise ScenarioError(f"{where} must be a list of {len(args)} numbers, got {value!r}")
-        return tuple(_coerce(f"{where}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args)))
-    return value
-
-
-def _table(where: str, data) -> dict:
-    """A copy of the TOML table ``data``, or an error naming ``[where]`` if it is not a table."""
-    if not isinstance(data, dict):
-        raise ScenarioError(f"[{where}] must be a table, got {data!r}")
-    return dict(data)
-
-
 def _build(cls, where: str, data: dict, renames: dict[str, str] | None = None, skip: tuple[str, ...] = (),
            also: tuple[str, ...] = ()):
     """Instantiate the dataclass ``cls`` from a TOML table, naming any bad field (``also``: the table's fields
@@ -204,16 +170,13 @@ def _build(cls, where: str, data: dict, renames: dict[str, str] | None = None, s
             valid = sorted(set(renames) | (fields - set(renames.values())) | set(also))
             raise ScenarioError(f"[{where}] has no field {key!r}; valid fields: {', '.join(valid)}")
         kwargs[target] = _coerce(f"{where}.{key}", value, hints[target])
+        for v in kwargs[target] if isinstance(kwargs[target], tuple) else (kwargs[target],):
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ScenarioError(f"[{where}]: {key} must be a finite number, got {key} = {kwargs[target]!r}")
     try:
         return cls(**kwargs)
     except ValueError as exc:
         raise ScenarioError(f"[{where}]: {exc}") from None
-
-
-def _vector(where: str, value, size: int) -> np.ndarray:
-    if not isinstance(value, list) or len(value) != size or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-        raise ScenarioError(f"{where} must be a list of {size} numbers, got {value!r}")
-    return np.array(value, dtype=float)
 
 
 _TOP = {"name": str, "seed": int, "sample_period": float, "max_steps": int, "success_threshold_px": float, "depth": str,
@@ -239,6 +202,11 @@ def _top_fields(data: dict) -> dict:
                 continue
             raise ScenarioError(f"scenario field {key!r} is missing (expected {kind.__name__})")
         top[key] = _coerce(key, data[key], kind)
+    if not top["name"] or top["name"] in (".", "..") or any(c in top["name"] for c in '/\\') or not top["name"].isprintable():
+        raise ScenarioError(f"name must be a plain name (it names results' folders: no '/', '\\', '.' or '..'), "
+                            f"got {top['name']!r}")
+    if top["seed"] < 0:
+        raise ScenarioError(f"seed must be >= 0, got {top['seed']!r}")
     if top["stop_threshold_px"] is None:
         top["stop_threshold_px"] = top["success_threshold_px"]
     for key in ("success_threshold_px", "stop_threshold_px"):
@@ -246,6 +214,8 @@ def _top_fields(data: dict) -> dict:
             raise ScenarioError(f"{key} must be > 0 pixels, got {top[key]!r}")
     if not top["sample_period"] > 0:
         raise ScenarioError(f"sample_period must be > 0 seconds, got {top['sample_period']!r}")
+    for key in ("success_threshold_px", "stop_threshold_px", "sample_period"):
+        _finite(key, top[key])
     if not 0 <= top["sample_period_jitter"] < top["sample_period"] / 3:
         raise ScenarioError(f"sample_period_jitter must be in [0, sample_period / 3), got {top['sample_period_jitter']!r}")
     if top["max_steps"] < 1:
@@ -283,6 +253,7 @@ def _camera(data: dict, max_steps: int) -> CameraSensor:
     noise = _coerce("camera.feature_noise_px", cam.pop("feature_noise_px", 0.0), float)
     if not noise >= 0:
         raise ScenarioError(f"camera.feature_noise_px must be >= 0 pixels, got {noise!r}")
+    _finite("camera.feature_noise_px", noise)
     windows = tuple(_build(ImageFailure, f"failures[{i}]", fl) for i, fl in enumerate(_array_of_tables(data, "failures")))
     for i, w in enumerate(windows):
         if w.start_step == 0:
@@ -315,7 +286,8 @@ def _landmark(data: dict) -> Landmark:
     missing = [k for k in _GRID if k not in lm]
     if missing:
         raise ScenarioError(f"[landmark] is missing {', '.join(missing)}")
-    values = {k: _coerce(f"landmark.{k}", lm[k], _GRID[k]) for k in ("width", "height", "rows", "cols", "normal_angle")}
+    values = {k: _finite(f"landmark.{k}", _coerce(f"landmark.{k}", lm[k], _GRID[k]))
+              for k in ("width", "height", "rows", "cols", "normal_angle")}
     for key in ("rows", "cols"):
         if values[key] < 1:
             raise ScenarioError(f"landmark.{key} must be >= 1, got {values[key]!r}")
@@ -329,7 +301,7 @@ def _poses(data: dict) -> dict[str, tuple[np.ndarray, float]]:
         t = data.get(table)
         if not isinstance(t, dict) or set(t) != {"pose", "pan"}:
             raise ScenarioError(f"[{table}] must have exactly the fields pose = [x, y, heading] and pan, got {t!r}")
-        poses[table] = (_vector(f"{table}.pose", t["pose"], 3), _coerce(f"{table}.pan", t["pan"], float))
+        poses[table] = (_vector(f"{table}.pose", t["pose"], 3), _finite(f"{table}.pan", _coerce(f"{table}.pan", t["pan"], float)))
     return poses
 
 

@@ -55,7 +55,7 @@ HEADERS = {t: f"[[{t}]]" for t in ("walls", "circles", "failures")}
 
 #: (table, field) -> (unit, range, meaning). Fields the dataclasses hold but the file does not are absent.
 DOCS: dict[tuple[str, str], tuple[str, str, str]] = {
-    ("", "name"): ("", "", "the scenario's name (in results' folder names and tables)"),
+    ("", "name"): ("", "no '/', '\\', '.' or '..'", "the scenario's name (in results' folder names and tables)"),
     ("", "seed"): ("", ">= 0", "seed of every random draw of a run (noise, jitter)"),
     ("", "sample_period"): ("s", "> 0", "the control period T_s (the paper's 50 ms)"),
     ("", "max_steps"): ("steps", ">= 1", "the run stops after this many periods"),
@@ -97,7 +97,7 @@ DOCS: dict[tuple[str, str], tuple[str, str, str]] = {
     ("sonar", "beam_half_angle_deg"): ("deg", "(0, 90)", "the same in degrees (not both)"),
     ("sonar", "max_range"): ("m", "> 0", "echoes farther than this read as nothing"),
     ("sonar", "noise_std"): ("m", ">= 0", "standard deviation of the range noise"),
-    ("sonar", "cluster"): ("m", "", "the raw reading's alpha fits the hits this close to the shortest range"),
+    ("sonar", "cluster"): ("m", ">= 0", "the raw reading's alpha fits the hits this close to the shortest range"),
     ("sonar", "join"): ("m", "> 0", "obstacle tracking: neighbouring hits this close (plus the cones' spread) are one obstacle"),
     ("sonar", "switch_margin"): ("m", ">= 0", "obstacle tracking: another obstacle takes over only this much nearer"),
     ("sonar", "memory_steps"): ("steps", ">= 0", "obstacle tracking: periods the tracked obstacle may give no echo"),

@@ -81,6 +81,11 @@ def build_scenarios(sources: list[dict], quick: bool = False, seed: int | None =
         if measurement is not None:
             src["measurement"] = measurement
         built.append(scenarios.from_dict(src))
+    names = [sc.name for sc in built]
+    twice = next((name for name in names if names.count(name) > 1), None)
+    if twice is not None:
+        raise scenarios.ScenarioError(f"two scenarios are named {twice!r}: their runs and figures would overwrite "
+                                      "each other (give each file a name of its own)")
     return built
 
 

@@ -12,6 +12,7 @@ white Gaussian noise.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -34,12 +35,13 @@ class EncoderModel:
             raise ValueError(f"delay_steps must be an integer >= 0, got delay_steps = {self.delay_steps!r}")
         if not 0.0 <= self.delay_fraction < 1.0:
             raise ValueError(f"delay_fraction must be in [0, 1), got delay_fraction = {self.delay_fraction!r}")
-        if len(self.velocity_noise_std) != 3 or min(self.velocity_noise_std) < 0:
-            raise ValueError(f"velocity_noise_std must be 3 values >= 0, got {self.velocity_noise_std!r}")
-        if self.pan_noise_std < 0:
-            raise ValueError(f"pan_noise_std must be >= 0, got pan_noise_std = {self.pan_noise_std!r}")
-        if len(self.drift) != 3:
-            raise ValueError(f"drift must be 3 velocity biases (v, omega, varpi), got drift = {self.drift!r}")
+        # `not x >= 0` and isfinite: a NaN noise would otherwise pass and draw NaN readings, or none
+        if len(self.velocity_noise_std) != 3 or not all(math.isfinite(x) and x >= 0 for x in self.velocity_noise_std):
+            raise ValueError(f"velocity_noise_std must be 3 finite values >= 0, got {self.velocity_noise_std!r}")
+        if not (math.isfinite(self.pan_noise_std) and self.pan_noise_std >= 0):
+            raise ValueError(f"pan_noise_std must be a finite number >= 0, got pan_noise_std = {self.pan_noise_std!r}")
+        if len(self.drift) != 3 or not all(math.isfinite(x) for x in self.drift):
+            raise ValueError(f"drift must be 3 finite velocity biases (v, omega, varpi), got drift = {self.drift!r}")
 
 
 @dataclass

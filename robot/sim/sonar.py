@@ -74,8 +74,10 @@ class SonarRing:
             raise ValueError(f"beam_half_angle must be in (0, pi/2), got {self.beam_half_angle!r}")
         if not self.max_range > 0:
             raise ValueError(f"max_range must be > 0, got max_range = {self.max_range!r}")
-        if self.noise_std < 0:
-            raise ValueError(f"noise_std must be >= 0, got noise_std = {self.noise_std!r}")
+        for name in ("noise_std", "cluster"):  # `not >=`: NaN fails too
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {name} = {value!r}")
 
     def tracker(self) -> TrackerParams:
         """The parameters of the obstacle tracking (:mod:`robot.obstacle_tracking`)."""

@@ -1,0 +1,67 @@
+"""Typed values of a scenario's TOML (numbers, lists, tables), each refusal naming the field it read.
+
+TOML has booleans, ``nan`` and ``inf``; a scenario's numbers are none of these. The readers refuse
+them with the field's dotted name (``start.pose[1]``, ``landmark.width``) before anything is built.
+"""
+
+from __future__ import annotations
+
+import math
+import typing
+from typing import Any
+
+import numpy as np
+
+
+class ScenarioError(ValueError):
+    """A scenario field is missing, unknown, of the wrong type or out of range."""
+
+
+def coerce(where: str, value: Any, kind) -> Any:
+    """``value`` as ``kind`` (``float``, ``int``, ``bool``, ``str`` or a tuple of them), else an error naming ``where``."""
+    origin = typing.get_origin(kind)
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{where} must be an integer, got {value!r}")
+        return value
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{where} must be true or false, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{where} must be a string, got {value!r}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(kind)
+        if not isinstance(value, list) or len(value) != len(args):
+            raise ScenarioError(f"{where} must be a list of {len(args)} numbers, got {value!r}")
+        return tuple(coerce(f"{where}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args)))
+    return value
+
+
+def table(where: str, data) -> dict:
+    """A copy of the TOML table ``data``, or an error naming ``[where]`` if it is not a table."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"[{where}] must be a table, got {data!r}")
+    return dict(data)
+
+
+def vector(where: str, value, size: int) -> np.ndarray:
+    """A list of ``size`` finite numbers as a float array, else an error naming ``where`` (or its entry)."""
+    if not isinstance(value, list) or len(value) != size or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise ScenarioError(f"{where} must be a list of {size} numbers, got {value!r}")
+    for i, v in enumerate(value):
+        finite(f"{where}[{i}]", v)
+    return np.array(value, dtype=float)
+
+
+def finite(where: str, value):
+    """``value`` if it is finite (TOML has nan and inf; no field of a scenario means either), else an error naming it."""
+    if not math.isfinite(value):
+        raise ScenarioError(f"{where} must be a finite number, got {value!r}")
+    return value
