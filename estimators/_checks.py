@@ -8,6 +8,8 @@ camera plane; none returns NaN.
 from __future__ import annotations
 
 import math
+import numbers
+import re
 
 import numpy as np
 
@@ -25,6 +27,12 @@ class DepthCrossingError(ValueError):
         super().__init__(message)
         self.samples = np.asarray(samples, dtype=int)
         self.points = np.asarray(points, dtype=int)
+
+    def in_batch(self, offset: int) -> DepthCrossingError:
+        """This error of a one-sample call as that of sample ``offset`` of a batch: ``samples`` and a message's
+        ``(sample k)`` renumbered (for estimators that propagate a batch one sample at a time)."""
+        message = re.sub(r"\(sample (\d+)\)", lambda m: f"(sample {int(m.group(1)) + offset})", str(self))
+        return DepthCrossingError(message, self.samples + offset, self.points)
 
 
 def row(a: np.ndarray, b: int) -> np.ndarray:
@@ -83,6 +91,28 @@ def in_domain(psi: np.ndarray) -> bool:
         return bool(np.isfinite(psi.sum()) and psi[:, 2 * n :].min() > 0)
 
 
+def real_array(name: str, value) -> np.ndarray:
+    """``value`` as a float array if it holds real numbers only, else a ``ValueError`` naming ``name``.
+
+    ``np.asarray(value, dtype=float)`` alone would read ``"0.2"`` as 0.2, a complex number's real part
+    (with a warning), ``True`` in an object array as 1.0, and raise numpy's ``TypeError`` for ``None``,
+    a set or a dict: each is refused here instead.
+    """
+    reject_boolean(name, value)
+    try:
+        arr = np.asarray(value)
+        bad = [x for x in arr.reshape(-1) if not isinstance(x, numbers.Real) or isinstance(x, _BOOLS)][:1] \
+            if arr.dtype.kind == "O" else []
+        if arr.dtype.kind in "fiu" or (arr.dtype.kind == "O" and not bad):
+            return arr.astype(float, copy=False)  # object arrays: Decimal, Fraction, numpy scalars, Python numbers
+    except (TypeError, ValueError, OverflowError) as exc:  # ragged nested lists; an int beyond float's range
+        raise ValueError(f"{name} must be real numbers: {exc}") from None
+    if bad:
+        raise ValueError(f"{name} must be real numbers, got {bad[0]!r} in {name}")
+    what = {"c": "complex numbers", "U": "strings", "S": "bytes", "b": "booleans"}.get(arr.dtype.kind, f"dtype {arr.dtype}")
+    raise ValueError(f"{name} must be real numbers, got {what}")
+
+
 def check_inputs(psi, qdot, theta, dt, psi_values: bool = True):
     """Validate and normalize the arguments of ``propagate``.
 
@@ -91,8 +121,7 @@ def check_inputs(psi, qdot, theta, dt, psi_values: bool = True):
     test of ``psi``'s entries (its two passes over a big batch) for a caller that makes it as it
     reads them, and calls :func:`check_psi_values` on what it flags.
     """
-    reject_boolean("psi", psi)
-    psi = np.asarray(psi, dtype=float)
+    psi = real_array("psi", psi)
     if psi.ndim not in (1, 2) or psi.shape[-1] == 0 or psi.shape[-1] % 3:
         raise ValueError(f"psi must have shape (3n,) or (B, 3n) with n >= 1, got shape {psi.shape}")
     single = psi.ndim == 1
@@ -113,8 +142,7 @@ def check_inputs(psi, qdot, theta, dt, psi_values: bool = True):
 
 def _check_motion(qdot, theta, dt, B: int, single: bool):
     """``qdot (B|1, 3)``, ``theta (B|1,)`` and ``dt (B|1,)`` of :func:`check_inputs`, checked."""
-    reject_boolean("qdot", qdot)
-    qdot = np.asarray(qdot, dtype=float)
+    qdot = real_array("qdot", qdot)
     if qdot.shape == (3,):
         qdot2 = qdot[None]
     elif qdot.ndim == 2 and qdot.shape[1] == 3 and qdot.shape[0] in (1, B) and not single:
@@ -146,8 +174,7 @@ def check_psi_values(psi: np.ndarray) -> None:
 
 
 def per_sample(name: str, value, B: int, single: bool) -> np.ndarray:
-    reject_boolean(name, value)
-    arr = np.asarray(value, dtype=float)
+    arr = real_array(name, value)
     if arr.ndim == 0:
         out = arr.reshape(1)
     elif arr.ndim == 1 and arr.shape[0] in (1, B) and not single:
@@ -176,24 +203,32 @@ def screen_single_sample(psi, qdot, theta, dt):
     n3 = len(lst)
     if n3 == 0 or n3 % 3:
         return None
-    if type(qdot) is np.ndarray and type(theta) is float and type(dt) is float:
-        q = qdot.tolist()  # the closed loop's case: no conversion to try
-        if len(q) != 3 or type(q[0]) is not float:
+    if type(qdot) is np.ndarray and qdot.dtype.kind == "f" and type(theta) is float and type(dt) is float:
+        q = qdot.tolist()  # the closed loop's case: no conversion to try (a float array's entries are floats)
+        if len(q) != 3 or type(q[0]) is not float:  # (3,), not (1, 3)
             return None
     else:
-        if isinstance(theta, _BOOLS) or isinstance(dt, _BOOLS) or (type(qdot) is not np.ndarray and any(isinstance(x, _BOOLS) for x in qdot)):
-            return None  # the full check names the boolean
-        try:
-            q = qdot.tolist() if type(qdot) is np.ndarray else [float(x) for x in qdot]
-            theta, dt = float(theta), float(dt)
-        except (TypeError, ValueError):
-            return None
-        if len(q) != 3 or type(q[0]) is not float:
+        # Anything but real numbers (a boolean, a string, None, a set) goes to the full check, which names it.
+        theta, dt = _real(theta), _real(dt)
+        if type(qdot) is np.ndarray:
+            q = [float(x) for x in qdot.tolist()] if qdot.ndim == 1 and qdot.dtype.kind in "fiu" else []
+        else:
+            q = [_real(x) for x in qdot] if type(qdot) in (list, tuple) else []
+        if theta is None or dt is None or len(q) != 3 or None in q:
             return None
     # NaN and inf survive a sum; an overflow to inf only sends us to the full check.
     if not (math.isfinite(sum(lst) + sum(q) + theta + dt) and dt > 0 and min(lst[2 * n3 // 3 :]) > 0):
         return None
     return lst, q, theta, dt
+
+
+def _real(x) -> float | None:
+    """``x`` as a float if it is one real number (Python's or numpy's, a 0-d array too; not a boolean), else ``None``."""
+    if isinstance(x, (float, int, np.floating, np.integer)) and not isinstance(x, _BOOLS):
+        return float(x)
+    if type(x) is np.ndarray and x.ndim == 0 and x.dtype.kind in "fiu":
+        return float(x)
+    return None
 
 
 def single_sample_arrays(psi, qdot, theta, dt) -> bool:

@@ -223,7 +223,7 @@ class Estimator:
                 if out is not None:
                     return np.array(out)
         # a single sample keeps the base test: its message names psi[i], not psi[0, i]
-        whole = not self.inputs_checked or np.ndim(psi) != 2
+        whole = not (self.inputs_checked and isinstance(psi, np.ndarray) and psi.ndim == 2)
         psi2, qdot2, theta2, dt2, single = check_inputs(psi, qdot, theta, dt, psi_values=whole)
         # A point that reaches the camera plane divides by ~0 inside a scheme;
         # check_result turns the non-finite or non-positive result into a clear error.
@@ -231,15 +231,30 @@ class Estimator:
             if self.batched or psi2.shape[0] == 1:
                 out = self._propagate(psi2, qdot2, theta2, dt2)
             else:
-                out = np.concatenate(
-                    [
-                        self._propagate(psi2[b : b + 1], row(qdot2, b), row(theta2, b), row(dt2, b))
-                        for b in range(psi2.shape[0])
-                    ]
-                )
+                out = self._propagate_rows(psi2, qdot2, theta2, dt2)
+        out = self._own_result(out, psi, psi2.shape)
         if not self.result_checked:
             check_result(out, psi2, qdot2, theta2, dt2)
         return out[0] if single else out
+
+    def _propagate_rows(self, psi, qdot, theta, dt) -> np.ndarray:
+        """``_propagate`` one sample at a time (``batched = False``); a depth crossing names its sample of the batch."""
+        rows = []
+        for b in range(psi.shape[0]):
+            try:
+                rows.append(self._propagate(psi[b : b + 1], row(qdot, b), row(theta, b), row(dt, b)))
+            except DepthCrossingError as exc:
+                raise exc.in_batch(b) from exc
+        return np.concatenate(rows)
+
+    def _own_result(self, out, psi, shape) -> np.ndarray:
+        """``_propagate``'s result as a float64 array of ``shape`` that shares no memory with the caller's ``psi``."""
+        if type(out) is not np.ndarray or out.dtype != np.float64:
+            out = np.asarray(out, dtype=float)
+        if out.shape != shape:
+            raise RuntimeError(f"{type(self).__name__}._propagate returned shape {out.shape} for psi of shape {shape}")
+        # an implementation may return its (validated) input, which can be the caller's own array
+        return out.copy() if isinstance(psi, np.ndarray) and np.may_share_memory(out, psi) else out
 
     def _propagate(self, psi: np.ndarray, qdot: np.ndarray, theta: np.ndarray, dt: np.ndarray) -> np.ndarray:
         raise NotImplementedError(f"{type(self).__name__} must implement _propagate")

@@ -272,15 +272,18 @@ def check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, rows):
     bound = zs[:, :-1] + zs[:, 1:] - slope[:, None, :] * h[:, None, None]
     crossing = (zs <= 0).any(axis=1) | (bound <= 0).any(axis=1)
     if crossing.any():
-        r, i = np.argwhere(crossing)[0]
-        b = int(rows[r])
-        raise DepthCrossingError(
-            f"depth of point {i} (sample {b}) reaches 0 within the period (dt = {float(T[r])!r} s, "
-            f"z_k = {float(p0[r, 2 * n + i])!r}, min sampled z = {float(zs[r, :, i].min())!r}): "
-            "the point crosses the camera plane",
-            rows[np.nonzero(crossing)[0]],
-            np.nonzero(crossing)[1],
-        )
+        # the first sample concerned, and in it the point sampled nearest to (or behind) the camera
+        r = int(np.flatnonzero(crossing.any(axis=1))[0])
+        zmin = zs[r].min(axis=0)
+        i = int(min(np.flatnonzero(crossing[r]), key=lambda k: zmin[k]))
+        facts = (f"depth of point {i} (sample {int(rows[r])})", f"(dt = {float(T[r])!r} s, z_k = {float(p0[r, 2 * n + i])!r}, "
+                 f"min sampled z = {float(zmin[i])!r})")
+        if zmin[i] <= 0:
+            message = f"{facts[0]} reaches 0 within the period {facts[1]}: the point crosses the camera plane"
+        else:  # a sub-interval's slope bound failed: its end points sample z <= L h / 2
+            message = (f"{facts[0]} comes within {float(slope[r, i] * h[r] / 2):.3g} m of the camera plane within the "
+                       f"period {facts[1]}: too near for the slope bound to prove it stays in front, so it is reported")
+        raise DepthCrossingError(message, rows[np.nonzero(crossing)[0]], np.nonzero(crossing)[1])
 
 
 class ExactEstimator(Estimator):

@@ -249,7 +249,36 @@ BAD_INPUTS = {
     "qdot-list-with-a-boolean": ((_PSI, [0.2, True, -0.1], 0.1, 0.05), r"^qdot must hold numbers, not booleans"),
     "qdot-boolean-array": ((_PSI, np.array([True, False, False]), 0.1, 0.05), r"^qdot must be a number, not a boolean"),
     "psi-list-with-a-boolean": (([0.1, -0.2, 0.3, 0.05, True, 1.5], _Q, 0.1, 0.05), r"^psi must hold numbers, not booleans"),
+    # strings, None, containers and complex numbers are not real numbers (qdot "123" was read as (1, 2, 3))
+    "qdot-string": ((_PSI, "123", 0.1, 0.05), r"^qdot must be real numbers, got strings"),
+    "qdot-list-of-strings": ((_PSI, ["0.2", "0.3", "-0.1"], 0.1, 0.05), r"^qdot must be real numbers, got strings"),
+    "qdot-list-with-a-word": ((_PSI, [0.2, "abc", -0.1], 0.1, 0.05), r"^qdot must be real numbers"),
+    "qdot-set": ((_PSI, {0.2, 0.3, -0.1}, 0.1, 0.05), r"^qdot must be real numbers, got \{"),
+    "qdot-dict": ((_PSI, {0: 0.2, 1: 0.3, 2: -0.1}, 0.1, 0.05), r"^qdot must be real numbers, got \{"),
+    "qdot-none": ((_PSI, None, 0.1, 0.05), r"^qdot must be real numbers, got None"),
+    "qdot-scalar": ((_PSI, 5.0, 0.1, 0.05), r"^qdot must have shape \(3,\)"),
+    "qdot-complex": ((_PSI, np.array([0.2, 0.3j, -0.1]), 0.1, 0.05), r"^qdot must be real numbers, got complex"),
+    "qdot-object-array-with-a-boolean": ((_PSI, np.array([0.2, True, -0.1], dtype=object), 0.1, 0.05), r"^qdot must be real numbers, got True"),
+    "theta-string": ((_PSI, _Q, "0.1", 0.05), r"^theta must be real numbers, got strings"),
+    "theta-none": ((_PSI, _Q, None, 0.05), r"^theta must be real numbers, got None"),
+    "theta-complex": ((_PSI, _Q, 0.1 + 0.0j, 0.05), r"^theta must be real numbers, got complex"),
+    "dt-string": ((_PSI, _Q, 0.1, "0.05"), r"^dt must be real numbers, got strings"),
+    "dt-none": ((_PSI, _Q, 0.1, None), r"^dt must be real numbers, got None"),
+    "psi-strings": ((_PSI.astype(str), _Q, 0.1, 0.05), r"^psi must be real numbers, got strings"),
+    "psi-ragged": (([[0.1, -0.2, 2.0], [0.1, 2.0]], _Q, 0.1, 0.05), r"^psi must be real numbers"),
 }
+
+
+def test_other_real_number_types_are_taken_as_their_values(name):
+    """Fractions, numpy scalars, 0-d arrays, ints and float32 holding the same values give the same numbers."""
+    from fractions import Fraction
+
+    est = estimators.create(name)
+    want = est.propagate(_PSI, _Q, 0.125, 0.0625)
+    for args in ((_PSI, [Fraction(1, 5), Fraction(3, 10), Fraction(-1, 10)], Fraction(1, 8), Fraction(1, 16)),
+                 (_PSI, np.array([0.2, 0.3, -0.1], dtype=object), np.float32(0.125), np.array(0.0625)),
+                 (list(_PSI), tuple(_Q), np.int64(0) + 0.125, 0.0625)):
+        np.testing.assert_allclose(est.propagate(*args), want, rtol=1e-13, atol=1e-15)
 
 
 @pytest.mark.parametrize("case", list(BAD_INPUTS), ids=str)

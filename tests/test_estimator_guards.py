@@ -772,3 +772,64 @@ def test_sinc_array_any_shape_without_warnings():
     want = np.array([[1.0 if x == 0.0 else math.sin(x) / x for x in row] for row in u])
     np.testing.assert_allclose(got, want, rtol=1e-15, atol=0)
     assert exact_mod.sinc_scalar(0.0) == 1.0 and exact_mod.sinc_scalar(-0.5) == math.sin(-0.5) / -0.5
+
+
+# -- what the base class does around an implementation ----------------------------------------
+
+
+class _RowByRow(exact_mod.ExactEstimator):
+    """``exact`` declared unbatched: the base class hands it one sample at a time."""
+
+    name = "exact-row-by-row"
+    batched = False
+
+
+def test_an_unbatched_estimator_names_the_sample_of_the_batch_that_crosses():
+    """Sample 2 of 3 crosses (5 cm ahead, 5 m/s for 50 ms). An unbatched estimator sees it as a batch of one,
+    sample 0; the error must still name sample 2 (scipy and plugins said sample 0)."""
+    P = np.array([[0.1, -0.2, 2.0], [0.1, -0.2, 2.0], [0.2, 0.25, 0.01]])
+    Q = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    for est in (estimators.create("exact"), estimators.create("scipy"), _RowByRow()):
+        with pytest.raises(DepthCrossingError, match=r"\(sample 2\)") as info:
+            est.propagate(P, Q, 0.0, 0.05)
+        assert list(info.value.samples) == [2] and list(info.value.points) == [0], type(est).__name__
+
+
+class _Echo(exact_mod.ExactEstimator):
+    """A careless implementation: it answers its (validated) input, or a float32 copy, or the wrong shape."""
+
+    name = "echo"
+    single_sample_path = False
+    answer = "input"
+
+    def _propagate(self, psi, qdot, theta, dt):
+        return {"input": psi, "float32": psi.astype(np.float32), "short": psi[:, :3]}[self.answer]
+
+
+def test_the_result_of_an_implementation_is_a_float64_array_of_its_own():
+    psi = np.array([0.1, -0.2, 0.3, 0.05, 2.0, 1.5])
+    est = _Echo()
+    for given in (psi, psi[None]):
+        out = est.propagate(given, np.zeros(3), 0.0, 0.05)
+        assert out.dtype == np.float64 and out.shape == given.shape and not np.shares_memory(out, given)
+        out[...] = 7.0
+        assert given.max() == 2.0  # the caller's array is untouched
+    est.answer = "float32"
+    assert est.propagate(psi, np.zeros(3), 0.0, 0.05).dtype == np.float64
+    est.answer = "short"
+    with pytest.raises(RuntimeError, match=r"^_Echo\._propagate returned shape \(1, 3\) for psi of shape \(1, 6\)"):
+        est.propagate(psi, np.zeros(3), 0.0, 0.05)
+
+
+def test_a_near_miss_is_reported_as_near_not_as_a_crossing():
+    """The dense check's slope bound cannot clear a point that comes within L dt / 128 of the camera plane: it
+    is reported (conservatively) but the message says how near, not that it crosses; among several points
+    the one sampled nearest the camera is named."""
+    psi, qdot, theta, dt = np.array([0.12, 0.78, 0.66]), np.array([-19.5, 2.9, -17.2]), 2.33, 0.214
+    est = estimators.create("exact")
+    truth = geometric_depths(psi, qdot, theta, np.linspace(0.0, dt, 4001), est.geometry, est.f)
+    assert 0.13 < truth.min() < 0.15  # it never crosses (0.1398)
+    with pytest.raises(DepthCrossingError, match=r"^depth of point 0 \(sample 0\) comes within [0-9.e-]+ m of the "
+                                                 r"camera plane within the period") as info:
+        est.propagate(psi, qdot, theta, dt)
+    assert "crosses" not in str(info.value)

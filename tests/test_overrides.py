@@ -52,6 +52,16 @@ def test_apply_names_the_bad_field(items, pattern):
         overrides.apply(PAPER, items)
 
 
+def test_an_index_into_an_array_the_file_lacks_says_so():
+    """Without [[failures]], failures.0.x used to become a table {'0': ...} and fail as 'not an array of tables'."""
+    bare = {k: v for k, v in PAPER.items() if k != "failures"}
+    with pytest.raises(scenarios.ScenarioError, match=r"^override 'failures\.0\.length_steps': the scenario has no "
+                                                      r"failures to index; give the whole array, as in --set 'failures=\[\{\.\.\.\}\]'$"):
+        overrides.apply(bare, ["failures.0.length_steps=50"])
+    sc = overrides.apply(bare, ["failures=[{start_step = 10, length_steps = 5}]"])
+    assert (sc.camera.failures[0].start_step, sc.camera.failures[0].length_steps) == (10, 5)
+
+
 def test_run_with_set_writes_the_overridden_scenario(tmp_path, capsys):
     out = tmp_path / "r"
     code = cli.main(["run", "paper-sim", "--set", "max_steps=15", "--set", "camera.feature_noise_px=0.25",

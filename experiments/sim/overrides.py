@@ -29,6 +29,10 @@ def set_path(doc: dict, path: str, value, error: type[ValueError] = scenarios.Sc
                 raise error(f"override {path!r}: {'.'.join(parts[:i + 1])} is not an index of that array")
             node = node[int(part)]
         else:
+            if part not in node and parts[i + 1].isdigit():  # an index into an array the file does not have
+                where = ".".join(parts[: i + 1])
+                raise error(f"override {path!r}: the scenario has no {where} to index; give the whole array, "
+                            f"as in --set '{where}=[{{...}}]'")
             node = node.setdefault(part, {})
         if not isinstance(node, (dict, list)):
             raise error(f"override {path!r}: {'.'.join(parts[:i + 1])} is not a table")
