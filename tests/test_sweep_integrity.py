@@ -187,6 +187,53 @@ def test_runs_per_task_below_one_is_refused(per_task):
         sweep.plan(spec(runs_per_task=per_task))
 
 
+def test_a_negative_seed_base_is_refused_before_anything_runs():
+    with pytest.raises(sweep.SweepError, match=r"^seed_base must be >= 0, got -2$"):
+        sweep.plan(spec(seed_base=-2))
+    assert [c.seeds for c in sweep.plan(spec(seed_base=7, seeds=1))][0] == (7,)
+
+
+@pytest.mark.parametrize("grid", [{"seed": [1, 2]}, {"camera.feature_noise_px": [0.5], "seed": [3]}])
+def test_a_seed_among_the_parameters_is_refused(grid):
+    """run_cell runs each cell with the sweep's seeds: a grid over seed ran seed_base's runs and labelled them."""
+    with pytest.raises(sweep.SweepError, match=r"^grid: seed is the sweep's own"):
+        sweep.plan(spec(grid=grid))
+    with pytest.raises(sweep.SweepError, match=r"^cells: seed is the sweep's own"):
+        sweep.plan(spec(grid=None, cells=[{"seed": 1}]))
+
+
+def test_max_steps_in_the_spec_and_among_the_parameters_is_refused():
+    with pytest.raises(sweep.SweepError, match=r"^grid: max_steps is also the spec's \(max_steps = 20\)"):
+        sweep.plan(spec(grid={"max_steps": [30, 40]}))
+    assert {c.scenario["max_steps"] for c in sweep.plan(spec(grid={"max_steps": [30, 40]}, max_steps=None))} == {30, 40}
+
+
+@pytest.mark.parametrize("where,value", [
+    ("grid", {"camera.feature_noise_px": [0.0, 0.0, 1.0]}),  # a value twice
+    ("grid", {"camera.feature_noise_px": [1, 1.0]}),  # one number, two spellings
+    ("grid", {"encoders.drift": [[0.01, 0.0, 0.0], [0.0, 0.01, 0.0]]}),  # one norm: one row of the tables
+    ("cells", [{"camera.feature_noise_px": 0.5}, {"camera.feature_noise_px": 0.5}]),
+])
+def test_two_cells_on_one_row_of_the_tables_are_refused(where, value):
+    """Identical cells were run twice and counted twice; vectors of one norm were merged by the report."""
+    change = {"grid": value} if where == "grid" else {"grid": None, "cells": value}
+    with pytest.raises(sweep.SweepError, match=rf"^{where}: two cells would be one row of the tables"):
+        sweep.plan(spec(**change))
+    assert len(sweep.plan(spec(grid={"encoders.drift": [[0.01, 0.0, 0.0], [0.0, 0.02, 0.0]]}, seeds=1))) == 4
+
+
+@pytest.mark.parametrize("estimators", [[], ["exact", "exact"]])
+def test_no_estimator_or_one_twice_is_refused(estimators):
+    with pytest.raises(sweep.SweepError, match=r"^estimators must name one estimator or more, each once"):
+        sweep.plan(spec(estimators=estimators))
+
+
+@pytest.mark.parametrize("name", ["", "..", "../../evil", "a/b"])
+def test_a_name_with_path_parts_is_refused(name):
+    with pytest.raises(sweep.SweepError, match=r"^name must be a plain name"):
+        sweep.plan(spec(name=name))
+
+
 def test_grid_and_cells_together_are_refused():
     with pytest.raises(sweep.SweepError, match="not both"):
         sweep.plan(spec(cells=[{"camera.feature_noise_px": 0.5}]))

@@ -82,43 +82,10 @@ def load_spec(path: Path) -> dict:
 
 def plan(spec: dict) -> list[Cell]:
     """Every cell of a specification, each scenario checked; errors name the field."""
-    for key, value in spec.items():
-        if key not in SPEC_FIELDS:
-            raise SweepError(f"unknown sweep field {key!r}; valid: {', '.join(SPEC_FIELDS)}")
-        if not isinstance(value, SPEC_FIELDS[key]) or (SPEC_FIELDS[key] is int and isinstance(value, bool)):
-            raise SweepError(f"sweep field {key!r} must be {SPEC_FIELDS[key].__name__}, got {value!r}")
-    for key in ("name", "scenario", "estimators", "seeds"):
-        if key not in spec:
-            raise SweepError(f"sweep field {key!r} is missing")
-    if spec["seeds"] < 1:
-        raise SweepError(f"seeds must be >= 1, got {spec['seeds']!r}")
+    _check_fields(spec)
     per_task = spec.get("runs_per_task", 1)
-    if per_task < 1:
-        raise SweepError(f"runs_per_task must be >= 1, got {per_task!r}")
-    if "grid" in spec and "cells" in spec:
-        raise SweepError("give either [grid] or [[cells]], not both")
-    import estimators as _estimators
-
-    for name in spec["estimators"]:
-        try:
-            _estimators.get(name)
-        except ValueError as exc:
-            raise SweepError(f"estimators: {exc}") from None
     base = scenarios.load(spec["scenario"]).source
-    if "grid" in spec:
-        for k, v in spec["grid"].items():
-            if not isinstance(v, list) or not v:
-                raise SweepError(f"grid.{k} must be a non-empty list of values, got {v!r}")
-        keys = list(spec["grid"])
-        param_sets = [tuple(zip(keys, combo)) for combo in itertools.product(*(spec["grid"][k] for k in keys))]
-    elif "cells" in spec:
-        param_sets = []
-        for i, c in enumerate(spec["cells"]):
-            if not isinstance(c, dict):
-                raise SweepError(f"cells[{i}] must be a table of overrides, got {c!r}")
-            param_sets.append(tuple(c.items()))
-    else:
-        param_sets = [()]
+    param_sets = _param_sets(spec)
     seeds = [spec.get("seed_base", 0) + i for i in range(spec["seeds"])]
     batches = [tuple(seeds[i : i + per_task]) for i in range(0, len(seeds), per_task)]
     cells = []
@@ -137,6 +104,73 @@ def plan(spec: dict) -> list[Cell]:
             for batch in batches:
                 cells.append(Cell(tuple(params), name, batch, doc))
     return cells
+
+
+def _check_fields(spec: dict) -> None:
+    """The specification's own fields: known, of their types, in range."""
+    for key, value in spec.items():
+        if key not in SPEC_FIELDS:
+            raise SweepError(f"unknown sweep field {key!r}; valid: {', '.join(SPEC_FIELDS)}")
+        if not isinstance(value, SPEC_FIELDS[key]) or (SPEC_FIELDS[key] is int and isinstance(value, bool)):
+            raise SweepError(f"sweep field {key!r} must be {SPEC_FIELDS[key].__name__}, got {value!r}")
+    for key in ("name", "scenario", "estimators", "seeds"):
+        if key not in spec:
+            raise SweepError(f"sweep field {key!r} is missing")
+    name = spec["name"]
+    if not name or name in (".", "..") or any(c in name for c in "/\\") or not name.isprintable():
+        raise SweepError(f"name must be a plain name (it names the results' folder: no '/', '\\', '.' or '..'), got {name!r}")
+    for key, least in (("seeds", 1), ("seed_base", 0), ("runs_per_task", 1)):
+        if spec.get(key, least) < least:
+            raise SweepError(f"{key} must be >= {least}, got {spec[key]!r}")
+    if "grid" in spec and "cells" in spec:
+        raise SweepError("give either [grid] or [[cells]], not both")
+    import estimators as _estimators
+
+    if not spec["estimators"] or len(set(map(str, spec["estimators"]))) != len(spec["estimators"]):
+        raise SweepError(f"estimators must name one estimator or more, each once, got {spec['estimators']!r}")
+    for name in spec["estimators"]:
+        try:
+            _estimators.get(name)
+        except ValueError as exc:
+            raise SweepError(f"estimators: {exc}") from None
+
+
+def _param_sets(spec: dict) -> list[tuple]:
+    """The overrides of each cell (``[grid]``'s product or ``[[cells]]``), each set one row of the tables."""
+    if "grid" in spec:
+        for k, v in spec["grid"].items():
+            if not isinstance(v, list) or not v:
+                raise SweepError(f"grid.{k} must be a non-empty list of values, got {v!r}")
+        keys = list(spec["grid"])
+        param_sets = [tuple(zip(keys, combo)) for combo in itertools.product(*(spec["grid"][k] for k in keys))]
+    elif "cells" in spec:
+        param_sets = []
+        for i, c in enumerate(spec["cells"]):
+            if not isinstance(c, dict):
+                raise SweepError(f"cells[{i}] must be a table of overrides, got {c!r}")
+            param_sets.append(tuple(c.items()))
+    else:
+        param_sets = [()]
+    where = "grid" if "grid" in spec else "cells"
+    rows: dict = {}
+    for params in param_sets:
+        for path, _ in params:
+            if path == "seed":  # run_cell runs every cell with the sweep's own seeds
+                raise SweepError(f"{where}: seed is the sweep's own (seeds, seed_base); a seed in {where} would be ignored")
+            if path == "max_steps" and "max_steps" in spec:
+                raise SweepError(f"{where}: max_steps is also the spec's (max_steps = {spec['max_steps']!r}), which "
+                                 f"would override it; give it in one place")
+        # the tables name a cell by its parameters' entries (a vector by its norm): two cells on one row would merge
+        row = frozenset((path, _scalar(value)) for path, value in params)
+        if row in rows:
+            raise SweepError(f"{where}: two cells would be one row of the tables ({_describe(rows[row])} and "
+                             f"{_describe(params)}; vectors are entered by their norm): give each value once")
+        rows[row] = params
+    return param_sets
+
+
+def _describe(params) -> str:
+    return ", ".join(f"{k} = {v!r}" for k, v in params) or "no override"
 
 
 def run_cell(scenario_doc: dict, estimator: str, seeds: tuple[int, ...], overrides: tuple, key: str) -> list[dict]:
