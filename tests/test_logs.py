@@ -13,6 +13,7 @@ bit for bit.
 from __future__ import annotations
 
 import json
+import re
 import math
 
 import numpy as np
@@ -201,7 +202,14 @@ def test_a_period_without_odometry_is_a_gap(tmp_path):
                                         ("[depth]\nsource = 'fixed'\n", "depth.source = 'fixed' needs depth.value"),
                                         ("[windows]\nlengths = [0]\n", "windows.lengths must be a list of integers >= 1"),
                                         ("[geometry]\nDx = 'a'\n", "geometry.Dx must be float"),
-                                        ("[nope]\n", "unknown table [nope]")])
+                                        ("[nope]\n", "unknown table [nope]"),
+                                        # each of these ended in a ZeroDivisionError or scored 0 windows silently
+                                        ("[geometry]\nf = 0.0\n", "geometry.f must be > 0, got 0.0"),
+                                        ("[geometry]\nfocal_px = -554.0\n", "geometry.focal_px must be > 0, got -554.0"),
+                                        ("[geometry]\nfocal_px = nan\n", "geometry.focal_px must be finite, got nan"),
+                                        ("[geometry]\nDx = 0\n", "geometry.Dx must be nonzero"),
+                                        ("[depth]\nsource = 'fixed'\nvalue = inf\n", "depth.value must be finite"),
+                                        ("[windows]\nseed = -1\n", "windows.seed must be >= 0, got -1")])
 def test_config_mistakes_are_named(tmp_path, doc, words):
     (tmp_path / "c.toml").write_text(doc)
     with pytest.raises(configs.LogError, match="^replay config: " + __import__("re").escape(words)):
@@ -225,6 +233,33 @@ def test_export_then_replay_from_the_command_line(run_dir, tmp_path, capsys):
            for n in ("exact", "euler", "hold-last")}
     assert med["exact"] < med["hold-last"]  # the reconstruction beats holding the last image on the log
     assert json.loads((out / "manifest.json").read_text())["estimators"] == ["exact", "euler", "hold-last"]
+
+
+def test_damaged_and_misnamed_logs_are_named(run_dir, exported, tmp_path):
+    """A bag damaged past its header, an empty or header-only CSV, a Parquet file named .csv, and an export
+    whose name does not match its format: each one line naming the file (they were tracebacks, or wrong)."""
+    bag = tmp_path / "damaged.bag"
+    data = bytearray(exported["ros1"].read_bytes())
+    data[len(data) // 2 : len(data) // 2 + 400] = b"\xff" * 400
+    bag.write_bytes(bytes(data))
+    with pytest.raises(configs.LogError, match=rf"^{re.escape(str(bag))}: the bag cannot be read to its end"):
+        read_log(bag, _cfg())
+    header = tmp_path / "header.csv"
+    header.write_text(exported["csv"].read_text().splitlines()[0] + "\n")
+    (tmp_path / "empty.csv").write_text("")
+    (tmp_path / "parquet.csv").write_bytes(exported["parquet"].read_bytes())
+    cfg = _cfg(geometry={**configs.DEFAULTS["geometry"], "focal_px": 554.0})
+    for path, words in ((header, "the log has 0 rows"), (tmp_path / "empty.csv", "not a readable CSV log"),
+                        (tmp_path / "parquet.csv", "not a readable CSV log")):
+        with pytest.raises(configs.LogError, match=rf"^{re.escape(str(path))}: {words}"):
+            read_log(path, cfg)
+    for fmt, name, words in (("csv", "x.bag", "a csv log is a file named \\*\\.csv"),
+                             ("parquet", "x.csv", "a parquet log is a file named \\*\\.parquet"),
+                             ("ros1", "x", "a ros1 log is a file named \\*\\.bag"),
+                             ("ros2", "x.csv", "a ros2 log is a folder, not named \\*\\.csv")):
+        with pytest.raises(configs.LogError, match=rf"^--out .*{name}: {words}"):
+            export_run(run_dir, tmp_path / name, fmt)
+        assert not (tmp_path / name).exists()
 
 
 @pytest.mark.parametrize("argv, words", [

@@ -37,6 +37,7 @@ period that ends at ``t``) and, per landmark point ``i``, ``X{i}_px``, ``Y{i}_px
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 from pathlib import Path
 
@@ -78,6 +79,16 @@ def _check(doc: dict) -> dict:
             ok = isinstance(value, (int, float)) if kind is float else isinstance(value, kind)
             if isinstance(value, bool) or not ok:
                 raise LogError(f"replay config: {table}.{key} must be {kind.__name__}, got {value!r}")
+    for table, fields in doc.items():
+        for key, value in fields.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise LogError(f"replay config: {table}.{key} must be finite, got {value!r}")
+    geo = doc["geometry"]
+    for key in ("f", "focal_px"):
+        if key in geo and not geo[key] > 0:
+            raise LogError(f"replay config: geometry.{key} must be > 0, got {geo[key]!r}")
+    if geo["Dx"] == 0:
+        raise LogError("replay config: geometry.Dx must be nonzero: J_r is singular (det J_r = Dx)")
     if doc["depth"]["source"] not in ("channel", "fixed"):
         raise LogError(f"replay config: depth.source must be 'channel' or 'fixed', got {doc['depth']['source']!r}")
     if doc["depth"]["source"] == "fixed" and not doc["depth"].get("value", 0) > 0:
@@ -87,6 +98,8 @@ def _check(doc: dict) -> dict:
         raise LogError(f"replay config: windows.lengths must be a list of integers >= 1, got {w['lengths']!r}")
     if w["per_length"] < 1:
         raise LogError(f"replay config: windows.per_length must be >= 1, got {w['per_length']!r}")
+    if w["seed"] < 0:
+        raise LogError(f"replay config: windows.seed must be >= 0, got {w['seed']!r}")
     for i, pair in enumerate(w.get("explicit", [])):
         if (not isinstance(pair, list) or len(pair) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) for v in pair)
                 or pair[0] < 1 or pair[1] < 1):

@@ -22,6 +22,8 @@ from experiments.sim.runlog import RunLog
 #: the stamp of a run's step 0, seconds since the Unix epoch (a fixed, documented origin)
 EPOCH_S = 1_700_000_000
 FORMATS = ("ros2", "mcap", "ros1", "csv", "parquet")
+#: the name a log of each format must have (ROS 2 bags, sqlite3 or MCAP, are folders of any other name)
+SUFFIXES = {"ros1": ".bag", "csv": ".csv", "parquet": ".parquet"}
 
 
 def _columns(log: RunLog, px: float) -> dict[str, np.ndarray]:
@@ -92,6 +94,10 @@ def export_run(run_dir: Path, out: Path, fmt: str = "ros2") -> list[Path]:
         raise configs.LogError(f"{run_dir} holds no log.npz: give a folder `visloss run` or `visloss compare` wrote")
     if out.exists():
         raise configs.LogError(f"--out {out} exists already: give a new file name")
+    want = SUFFIXES.get(fmt)
+    if (out.suffix != want) if want else out.suffix in SUFFIXES.values():  # replay tells the formats by the name
+        raise configs.LogError(f"--out {out}: a {fmt} log is " + (f"a file named *{want}" if want else
+                               f"a folder, not named *{out.suffix}") + " (replay reads the format from the name)")
     log = RunLog.load(run_dir / "log.npz")
     sc = scenarios.from_dict(provenance.read_json(run_dir / "log.json", strict=False)["config"])  # the scenario as run
     cols = _columns(log, sc.camera.camera.pixels_per_unit)

@@ -155,7 +155,12 @@ def read_log(path: Path, cfg: dict, progress: bool = False) -> Recording:
 
         if "focal_px" not in geo:
             raise LogError("a CSV/Parquet log needs geometry.focal_px in its configuration (no CameraInfo)")
-        df = pd.read_csv(path) if path.suffix == ".csv" else pd.read_parquet(path)
+        try:
+            df = pd.read_csv(path) if path.suffix == ".csv" else pd.read_parquet(path)
+        except (ValueError, OSError) as exc:  # empty, not text, not Parquet (pandas' and pyarrow's errors)
+            raise LogError(f"{path}: not a readable {path.suffix[1:].upper()} log ({str(exc).splitlines()[0][:160]})") from None
+        if len(df) < 2:
+            raise LogError(f"{path}: the log has {len(df)} rows; a replay needs two periods or more")
         return _from_columns(df, geo["focal_px"] / geo["f"])
     from rosbags.highlevel import AnyReader
 
@@ -176,6 +181,10 @@ def read_log(path: Path, cfg: dict, progress: bool = False) -> Recording:
         for conn, _, raw in items:
             key, topic = by_id[conn.id]
             st.add(key, topic, reader.deserialize(raw, conn.msgtype))
+    except Exception as exc:
+        if not type(exc).__module__.startswith("rosbags"):
+            raise
+        raise LogError(f"{path}: the bag cannot be read to its end ({exc})") from None  # damaged past its header
     finally:
         reader.close()
     if not st.t:
