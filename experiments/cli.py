@@ -39,7 +39,10 @@ def count(text: str) -> int:
 
 def positive(text: str) -> int:
     """An argparse type: an integer >= 1 (a batch size, a number of workers)."""
-    value = count(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
     return value
@@ -47,11 +50,11 @@ def positive(text: str) -> int:
 
 def _validate(sub) -> None:
     p = sub.add_parser("validate", help="every estimator against solve_ivp and the geometric ground truth")
-    p.add_argument("--cases", type=positive, default=200, help="number of seeded random cases (default 200)")
+    p.add_argument("--cases", type=positive, default=None, help="number of seeded random cases (default 200, 10 with --quick)")
     p.add_argument("--seed", type=count, default=0, help="seed of the random cases (default 0)")
     p.add_argument("--out", default="results/validate", help="folder for validate.json/csv and figures")
     p.add_argument("--estimators", nargs="+", help="names to validate (default: all registered)")
-    p.add_argument("--quick", action="store_true", help="10 random cases, for a smoke test")
+    p.add_argument("--quick", action="store_true", help="10 random cases unless --cases says otherwise, for a smoke test")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -127,7 +130,8 @@ def _sensitivity_and_study(sub) -> None:
                             "ablation (each mechanism off); data + figure")
     p.add_argument("study", choices=STUDIES)
     p.add_argument("--out", default=None, help="output folder (default results/study-<name>)")
-    p.add_argument("--estimators", nargs="+", help="names to study (default: every registered estimator)")
+    p.add_argument("--estimators", nargs="+", help="names to study in ts, duration and sources (default: every registered "
+                                                   "estimator; the other studies run their own)")
     p.add_argument("--quick", action="store_true", help="a reduced size (what CI runs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -217,6 +221,9 @@ def run_command(args) -> int:
 
 def study_command(args) -> int:
     """``visloss study NAME``: run one study, print its rows, say where it wrote."""
+    if args.estimators and args.study in ("depth", "switching", "ablation"):
+        raise ValueError(f"study {args.study} runs its own estimators (the docs' table of studies): --estimators is "
+                         "for the ts, duration and sources studies")
     out = provenance.check_output_folder(Path(args.out or f"results/study-{args.study}"))
     if args.study == "depth":
         from experiments.studies.depth import depth_study
@@ -266,6 +273,10 @@ LOCAL = {"run": run_command, "study": study_command, "scenarios": scenarios_comm
 
 
 def dispatch(args) -> int:
+    names = getattr(args, "estimators", None) or []
+    twice = next((n for n in names if names.count(n) > 1), None)
+    if twice is not None:  # one name twice would give two rows (or two runs) of one estimator
+        raise ValueError(f"--estimators names {twice!r} twice")
     if getattr(args, "out", None) is not None:
         provenance.check_output_folder(Path(args.out))  # before any work
     if args.command in LOCAL:

@@ -74,3 +74,29 @@ def test_sensitivity_quick(tmp_path):
     assert cli.main(["sensitivity", "--quick", "--out", str(out)]) == 0
     data = json.loads((out / "sensitivity.json").read_text())
     assert data["scenario"] == "exp-like" and data["loss_steps"] <= 100 and data["ranking"]
+
+
+@pytest.mark.parametrize("study", ["depth", "switching", "ablation"])
+def test_a_study_with_its_own_estimators_refuses_the_flag(study, tmp_path, capsys):
+    """depth, switching and ablation run their own estimators: --estimators was dropped without a word."""
+    assert cli.main(["study", study, "--estimators", "exact", "--quick", "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"visloss: error: study {study} runs its own estimators") and len(err.splitlines()) == 1
+    assert not (tmp_path / "s").exists()  # refused before anything ran
+
+
+def test_one_estimator_named_twice_is_refused(tmp_path, capsys):
+    assert cli.main(["validate", "--quick", "--estimators", "exact", "exact", "--out", str(tmp_path / "v")]) == 2
+    assert capsys.readouterr().err == "visloss: error: --estimators names 'exact' twice\n"
+
+
+def test_validate_quick_keeps_an_explicit_number_of_cases(tmp_path, capsys):
+    assert cli.main(["validate", "--quick", "--cases", "3", "--estimators", "exact", "--out", str(tmp_path / "v"),
+                     "--no-progress"]) == 0
+    assert json.loads((tmp_path / "v" / "validate.json").read_text())["config"]["cases"] == 3
+
+
+def test_a_negative_worker_count_names_the_rule(capsys):
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["sweep", "spec.toml", "--workers", "-3"])
+    assert "must be an integer >= 1, got -3" in capsys.readouterr().err

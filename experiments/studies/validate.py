@@ -125,7 +125,7 @@ def write_results(rows: list[ValidationRow], orders: dict, out: Path, config: di
 
 def main(args) -> int:
     names = args.estimators or estimators.names()
-    count = 10 if args.quick else args.cases
+    count = args.cases if args.cases is not None else (10 if args.quick else 200)
     rows, orders = validate(names, count, args.seed, progress=not args.no_progress)
     print(format_table(rows))
     config = {"cases": count, "seed": args.seed, "estimators": names, "tolerance_exact": EXACT_TOLERANCE}
