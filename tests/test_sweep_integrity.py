@@ -26,9 +26,12 @@ import pytest
 pytest.importorskip("distributed")
 import dask.distributed as dd  # noqa: E402
 import pyarrow as pa  # noqa: E402
+import pandas as pd  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 
+from experiments import provenance
 from experiments.plots.style import estimator_color
+from experiments.sim import scenario as scenarios
 from experiments.studies import sweep, sweep_cells
 def _fresh_offload_executor() -> None:
     """distributed's module-level offload executor, with a thread again, in a forked child.
@@ -1197,3 +1200,36 @@ def test_the_refusal_names_four_cells_then_says_there_are_more(tmp_path):
     msg = str(info.value)
     assert msg.startswith("5 of 6 cells in ") and msg.count("(no file)") == 4 and "(no file); ...; rerun" in msg
     assert all(c.key in msg for c in cells[:4]) and cells[4].key not in msg
+
+
+def test_the_report_reads_the_scenario_as_run(tmp_path, client):
+    """The spec names a scenario file; editing (or moving) it after the sweep made the report plan other cells
+    and answer "no finished cells". The sweep keeps the scenario as run (scenario.json) and reports from it."""
+    src = tmp_path / "mine.toml"
+    src.write_text((scenarios.SCENARIO_DIR / "paper-sim.toml").read_text())
+    mine = {**ONE, "scenario": str(src)}
+    out = tmp_path / "out"
+    sweep.run_sweep(mine, out, client=client, progress=False)
+    first = pd.read_csv(sweep.report(out)[1])
+    src.write_text(src.read_text().replace("seed = 0", "seed = 5"))  # another scenario now
+    assert sweep.plan(mine)[0].key != sweep.plan(mine, provenance.read_json(out / "scenario.json"))[0].key
+    again = pd.read_csv(sweep.report(out)[1])
+    pd.testing.assert_frame_equal(first, again)
+    src.unlink()  # moved away
+    pd.testing.assert_frame_equal(first, pd.read_csv(sweep.report(out)[1]))
+
+
+def test_another_spec_in_the_same_folder_leaves_no_stale_report(done, tmp_path, client):
+    """SPEC's report (its figures, tables and a partial/ folder) in the folder, then ONE into it: only ONE's
+    files remain, and SPEC's cells stay on disk (keyed by content, so a rerun of SPEC finds them)."""
+    out = copy_of(done, tmp_path)
+    sweep.report(out)
+    (out / "partial").mkdir()
+    assert (out / "sweep_camera_feature_noise_px.png").is_file() and (out / "aggregate.csv").is_file()
+    cells_before = sorted(p.name for p in (out / "cells").iterdir())
+    sweep.run_sweep(ONE, out, client=client, progress=False)
+    assert not list(out.glob("sweep_*")) and not (out / "aggregate.csv").exists() and not (out / "partial").exists()
+    assert set(cells_before) <= {p.name for p in (out / "cells").iterdir()}
+    assert len(pd.read_csv(out / "table.csv")) == 1  # ONE's one run
+    stats = sweep.run_sweep(SPEC, out, client=client, progress=False)
+    assert stats.computed == 0 and stats.skipped == stats.cells

@@ -42,6 +42,7 @@ import itertools
 import json
 import math
 import os
+import shutil
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -80,11 +81,12 @@ def load_spec(path: Path) -> dict:
         raise SweepError(f"{path}: not valid TOML: {exc}") from None
 
 
-def plan(spec: dict) -> list[Cell]:
-    """Every cell of a specification, each scenario checked; errors name the field."""
+def plan(spec: dict, base: dict | None = None) -> list[Cell]:
+    """Every cell of a specification, each scenario checked; errors name the field. ``base``: the scenario's
+    TOML document as a sweep ran it (its ``scenario.json``), instead of the file ``spec["scenario"]`` names now."""
     _check_fields(spec)
     per_task = spec.get("runs_per_task", 1)
-    base = scenarios.load(spec["scenario"]).source
+    base = scenarios.load(spec["scenario"]).source if base is None else base
     param_sets = _param_sets(spec)
     seeds = [spec.get("seed_base", 0) + i for i in range(spec["seeds"])]
     batches = [tuple(seeds[i : i + per_task]) for i in range(0, len(seeds), per_task)]
@@ -226,7 +228,11 @@ def run_sweep(spec: dict, out: Path, scheduler: str | None = None, workers: int 
     out = Path(out)
     cells = plan(spec)  # everything is checked before anything runs
     out.mkdir(parents=True, exist_ok=True)
+    if (out / "spec.json").is_file() and provenance.read_json(out / "spec.json", strict=False) != json.loads(provenance.dumps(spec)):
+        _remove_report(out)  # another specification's tables and figures; the cells are kept by their content
     provenance.write_json(out / "spec.json", spec, sort_keys=True)
+    # the scenario as run: the report reads it back, whatever has become of the file since
+    provenance.write_json(out / "scenario.json", scenarios.load(spec["scenario"]).source, sort_keys=True)
     status = {c.key: cell_status(out, c) for c in cells}
     todo = [c for c in cells if status[c.key] != "ok"]
     repaired = tuple((c.key, status[c.key]) for c in todo if status[c.key] != "missing")
@@ -274,6 +280,13 @@ def run_sweep(spec: dict, out: Path, scheduler: str | None = None, workers: int 
     return stats
 
 
+def _remove_report(out: Path) -> None:
+    """The tables and figures of an earlier specification in ``out`` (its cells stay: they are keyed by content)."""
+    for path in [out / "table.csv", out / "aggregate.csv", *out.glob("sweep_*.png"), *out.glob("sweep_*.pdf")]:
+        path.unlink(missing_ok=True)
+    shutil.rmtree(out / "partial", ignore_errors=True)
+
+
 def _write_manifest(out: Path, spec: dict, cells: list[Cell]) -> None:
     cells = [{"key": c.key, "estimator": c.estimator, "seeds": list(c.seeds), "overrides": [list(o) for o in c.overrides]}
              for c in cells]
@@ -283,11 +296,13 @@ def _write_manifest(out: Path, spec: dict, cells: list[Cell]) -> None:
 def _verified_cells(out: Path, spec: dict, allow_partial: bool) -> tuple[list[Cell], list[tuple[str, str]]]:
     """The cells of ``spec`` whose files verify, and ``(key, status)`` of the others; refuses a partial
     sweep unless ``allow_partial``."""
-    cells = plan(spec)
+    stored = out / "scenario.json"
+    cells = plan(spec, provenance.read_json(stored) if stored.is_file() else None)
     status = {c.key: cell_status(out, c) for c in cells}
     bad = [(k, s) for k, s in status.items() if s != "ok"]
     if len(bad) == len(cells):
-        raise SweepError(f"no finished cells in {out}/cells")
+        raise SweepError(f"no finished cells in {out}/cells" + ("" if stored.is_file() else
+                         f" (a sweep written before scenario.json: is {spec['scenario']} still the file it ran?)"))
     if bad and not allow_partial:
         named = "; ".join(f"{k} ({PROBLEMS[s]})" for k, s in bad[:4]) + ("; ..." if len(bad) > 4 else "")
         raise SweepError(f"{len(bad)} of {len(cells)} cells in {out}/cells are missing or fail their check: {named}; "
