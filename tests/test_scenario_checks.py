@@ -877,7 +877,7 @@ def test_seed_and_name_are_checked():
     assert build(seed=2**40).seed == 2**40
     for bad in ("", ".", "..", "../../escaped", "runs/a", "a\\b", "tab\there"):
         refused(r"^name must be a plain name \(it names results' folders", name=bad)
-    for good in ("paper sim (v2)", "exp-like_3", "..trailing.dots.."):
+    for good in ("paper sim (v2)", "exp-like_3", "..trailing.dots..", "X-ray"):
         assert build(name=good).name == good
 
 

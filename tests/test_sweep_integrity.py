@@ -222,6 +222,18 @@ def test_two_cells_on_one_row_of_the_tables_are_refused(where, value):
     change = {"grid": value} if where == "grid" else {"grid": None, "cells": value}
     with pytest.raises(sweep.SweepError, match=rf"^{where}: two cells would be one row of the tables"):
         sweep.plan(spec(**change))
+
+
+def test_the_two_cells_on_one_row_are_named():
+    with pytest.raises(sweep.SweepError) as info:
+        sweep.plan(spec(grid=None, cells=[{"camera.feature_noise_px": 0.5, "encoders.drift": [0.0, 0.0, 0.01]},
+                                          {"camera.feature_noise_px": 0.5, "encoders.drift": [0.01, 0.0, 0.0]}]))
+    assert str(info.value) == (
+        "cells: two cells would be one row of the tables (camera.feature_noise_px = 0.5, encoders.drift = [0.0, 0.0, "
+        "0.01] and camera.feature_noise_px = 0.5, encoders.drift = [0.01, 0.0, 0.0]; vectors are entered by their "
+        "norm): give each value once")
+    with pytest.raises(sweep.SweepError, match=r"\(no override and no override; "):
+        sweep.plan(spec(grid=None, cells=[{}, {}]))
     assert len(sweep.plan(spec(grid={"encoders.drift": [[0.01, 0.0, 0.0], [0.0, 0.02, 0.0]]}, seeds=1))) == 4
 
 
@@ -231,10 +243,11 @@ def test_no_estimator_or_one_twice_is_refused(estimators):
         sweep.plan(spec(estimators=estimators))
 
 
-@pytest.mark.parametrize("name", ["", "..", "../../evil", "a/b"])
+@pytest.mark.parametrize("name", ["", ".", "..", "../../evil", "a/b", "a\\b"])
 def test_a_name_with_path_parts_is_refused(name):
     with pytest.raises(sweep.SweepError, match=r"^name must be a plain name"):
         sweep.plan(spec(name=name))
+    assert sweep.plan(spec(name="X-sweep.v2 (noise)", seeds=1))  # dots, spaces and capitals are fine
 
 
 def test_grid_and_cells_together_are_refused():
@@ -1227,8 +1240,10 @@ def test_another_spec_in_the_same_folder_leaves_no_stale_report(done, tmp_path, 
     (out / "partial").mkdir()
     assert (out / "sweep_camera_feature_noise_px.png").is_file() and (out / "aggregate.csv").is_file()
     cells_before = sorted(p.name for p in (out / "cells").iterdir())
-    sweep.run_sweep(ONE, out, client=client, progress=False)
+    sweep.run_sweep(ONE, out, client=client, progress=False, max_cells=0)  # nothing run yet: no table of ONE's
     assert not list(out.glob("sweep_*")) and not (out / "aggregate.csv").exists() and not (out / "partial").exists()
+    assert not (out / "table.csv").exists()
+    sweep.run_sweep(ONE, out, client=client, progress=False)
     assert set(cells_before) <= {p.name for p in (out / "cells").iterdir()}
     assert len(pd.read_csv(out / "table.csv")) == 1  # ONE's one run
     stats = sweep.run_sweep(SPEC, out, client=client, progress=False)
