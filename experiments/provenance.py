@@ -18,6 +18,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from importlib import metadata
 from pathlib import Path
@@ -127,10 +128,11 @@ def manifest(command: list[str] | None = None, **fields) -> dict:
 
 
 def check_output_folder(out: Path, option: str = "--out") -> Path:
-    """Check, before any work starts and without creating anything, that results can be written to ``out``:
+    """Check, before any work starts and without leaving anything, that results can be written to ``out``:
     it is a folder, or can be made as one, in a folder this process may write to.
 
-    Raises ``ValueError`` naming ``option``.
+    Permissions alone do not tell (root may "write" in ``/proc``), so a folder is made in the nearest existing
+    one and removed at once. Raises ``ValueError`` naming ``option``.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -142,6 +144,10 @@ def check_output_folder(out: Path, option: str = "--out") -> Path:
         raise ValueError(f"{option} {out}: {base} is a file, not a folder")
     if not os.access(base, os.W_OK | os.X_OK):
         raise ValueError(f"{option} {out}: cannot write in {base}")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".visloss-probe-", dir=base))
+    except OSError as exc:
+        raise ValueError(f"{option} {out}: cannot create a folder in {base} ({exc.strerror})") from None
     return out
 
 

@@ -75,6 +75,14 @@ def test_check_output_folder(tmp_path):
         provenance.check_output_folder(tmp_path / "file")
     with pytest.raises(ValueError, match=r"--where .*file/sub: .*file is a file, not a folder"):
         provenance.check_output_folder(tmp_path / "file" / "sub", option="--where")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # the probe folder is gone too
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_check_output_folder_where_permissions_do_not_tell():
+    """As root, /proc passes the permission test, and a run then failed after its work, naming no option."""
+    with pytest.raises(ValueError, match=r"^--out /proc/visloss-x: cannot (write in|create a folder in) /proc"):
+        provenance.check_output_folder(Path("/proc/visloss-x"))
 
 
 def test_median_time_is_the_median_round():
