@@ -191,7 +191,7 @@ _BOOLS = (bool, np.bool_)
 
 
 def screen_single_sample(psi, qdot, theta, dt):
-    """Cheap acceptance test for one well-formed sample, as Python floats, else ``None``.
+    """Cheap acceptance test for one well-formed sample, as Python floats ``(psi, qdot, theta, dt)``, else ``None``.
 
     ``None`` does not mean the input is bad: the caller then runs
     :func:`check_inputs`, which either raises the precise error or accepts
@@ -203,10 +203,9 @@ def screen_single_sample(psi, qdot, theta, dt):
     n3 = len(lst)
     if n3 == 0 or n3 % 3:
         return None
-    if type(qdot) is np.ndarray and qdot.dtype.kind == "f" and type(theta) is float and type(dt) is float:
+    if type(qdot) is np.ndarray and qdot.dtype == np.float64 and qdot.shape == (3,) and isinstance(theta, float) and isinstance(dt, float):
         q = qdot.tolist()  # the closed loop's case: no conversion to try (a float array's entries are floats)
-        if len(q) != 3 or type(q[0]) is not float:  # (3,), not (1, 3)
-            return None
+        theta, dt = float(theta), float(dt)  # numpy.float64 would carry numpy scalars into the caller's map
     else:
         # Anything but real numbers (a boolean, a string, None, a set) goes to the full check, which names it.
         theta, dt = _real(theta), _real(dt)

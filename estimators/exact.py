@@ -73,7 +73,6 @@ from estimators._checks import DepthCrossingError, check_result, in_domain, scre
 from estimators.base import Estimator
 
 _DENSE_SUBINTERVALS = 64
-_F64 = np.dtype(np.float64)  # `is` on it is the cheapest dtype test
 
 
 def sinc_scalar(u: float) -> float:
@@ -198,28 +197,16 @@ def _apply_map(p, o, qdot, theta, dt, Dx, Cx, Cy, f, suspect):
 def exact_flow_single(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray | None:
     """One sample of :func:`exact_flow` on Python floats, its arguments as ``propagate`` got them.
 
-    The same map, without numpy's per-call overhead, which dominates at ``n = 9``. The closed loop's
-    types (``psi`` ``(3n,)`` and ``qdot`` ``(3,)`` float64 arrays, ``theta`` and ``dt`` floats) go
-    straight to lists; others through :func:`~estimators._checks.screen_single_sample`. Returns a new
-    array, or ``None`` when an input is not accepted as it is, the depth screen cannot prove ``z > 0``
-    over the period, or the result overflows: the caller then takes the checked array path, which
-    reports it.
+    The same map, without numpy's per-call overhead, which dominates at ``n = 9``; the arguments are
+    screened by :func:`~estimators._checks.screen_single_sample`. Returns a new array, or ``None`` when
+    the screen does not accept them, the depth screen cannot prove ``z > 0`` over the period, or the
+    result overflows: the caller then takes the checked array path, which reports it.
     """
-    if (type(psi) is np.ndarray and psi.dtype is _F64 and psi.ndim == 1 and type(qdot) is np.ndarray
-            and qdot.dtype is _F64 and qdot.shape == (3,) and isinstance(theta, float) and isinstance(dt, float)):
-        psi, (v, w, p) = psi.tolist(), qdot.tolist()
-        theta, dt = float(theta), float(dt)  # numpy.float64 would carry numpy scalars through the map
-        n3 = len(psi)
-        n2 = 2 * (n3 // 3)
-        # NaN and inf survive a sum; an overflow to inf only sends us to the array path.
-        if not (n2 and n3 % 3 == 0 and math.isfinite(sum(psi) + v + w + p + theta + dt) and dt > 0.0 and min(psi[n2:]) > 0.0):
-            return None
-    else:
-        args = screen_single_sample(psi, qdot, theta, dt)
-        if args is None:
-            return None
-        psi, (v, w, p), theta, dt = args
-        n2 = 2 * (len(psi) // 3)
+    args = screen_single_sample(psi, qdot, theta, dt)
+    if args is None:
+        return None
+    psi, (v, w, p), theta, dt = args
+    n2 = 2 * (len(psi) // 3)
     ca, sa, bz, by, A, gnorm = flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, math.sin, math.cos, sinc_scalar)
     # Depth screen of check_depth_within_period, per point: z + z1 > (L0 + |A| z (1 + |Y| / f)) dt,
     # rearranged as z1 > k0 + z (k1 + k2 |Y|).
@@ -238,7 +225,7 @@ def exact_flow_single(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray | None:
         psi[i + 1] = (z * (ca * Y - saf) + fby) / z1
         psi[n2 + (i >> 1)] = z1
         i += 2
-    return np.array(psi, _F64) if math.isfinite(sum(psi)) else None  # an overflow: the array path reports it
+    return np.array(psi, np.float64) if math.isfinite(sum(psi)) else None  # an overflow: the array path reports it
 
 
 def check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, rows):

@@ -16,6 +16,7 @@ Seeded, fast, not slow: these tests are run against mutants (``tests/mutation.to
 from __future__ import annotations
 
 import math
+import pickle
 import warnings
 
 import numpy as np
@@ -324,6 +325,7 @@ def test_float_path_gives_the_same_bits_for_every_argument_type(monkeypatch):
         (psi, qdot.tolist(), 0.3, 0.05),
         (psi, tuple(qdot), 0.3, 0.05),
         (np.repeat(psi, 2)[::2], np.broadcast_to(qdot, (3,)), 0.3, 0.05),  # strided, and a read-only view
+        (pickle.loads(pickle.dumps(psi)), pickle.loads(pickle.dumps(qdot)), 0.3, 0.05),  # a float64 dtype, not numpy's own
     ]
     for args in variants:
         assert np.array_equal(est.propagate(*args), want), [type(a) for a in args]

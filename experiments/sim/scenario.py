@@ -52,7 +52,7 @@ from robot.sim.vision import CameraSensor, ImageFailure
 from robot.sim.world import CircularObstacle, Wall, World
 
 from experiments.sim.toml_values import (  # noqa: F401  (ScenarioError: this module's error)
-    ScenarioError, coerce as _coerce, finite as _finite, table as _table, vector as _vector,
+    ScenarioError, coerce as _coerce, finite as _finite, plain_name as _plain_name, table as _table, vector as _vector,
 )
 
 SCENARIO_DIR = Path(__file__).parent.parent / "scenarios"
@@ -202,9 +202,7 @@ def _top_fields(data: dict) -> dict:
                 continue
             raise ScenarioError(f"scenario field {key!r} is missing (expected {kind.__name__})")
         top[key] = _coerce(key, data[key], kind)
-    if not top["name"] or top["name"] in (".", "..") or any(c in top["name"] for c in '/\\') or not top["name"].isprintable():
-        raise ScenarioError(f"name must be a plain name (it names results' folders: no '/', '\\', '.' or '..'), "
-                            f"got {top['name']!r}")
+    _plain_name("name", top["name"])
     if top["seed"] < 0:
         raise ScenarioError(f"seed must be >= 0, got {top['seed']!r}")
     if top["stop_threshold_px"] is None:

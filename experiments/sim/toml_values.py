@@ -60,6 +60,13 @@ def vector(where: str, value, size: int) -> np.ndarray:
     return np.array(value, dtype=float)
 
 
+def plain_name(where: str, name: str, error: type[ValueError] = ScenarioError) -> str:
+    """``name`` if it can name a results folder (not empty, printable, no path separator, not ``.`` or ``..``)."""
+    if not name or name in (".", "..") or any(c in name for c in "/\\") or not name.isprintable():
+        raise error(f"{where} must be a plain name (it names results' folders: no '/', '\\', '.' or '..'), got {name!r}")
+    return name
+
+
 def finite(where: str, value):
     """``value`` if it is finite (TOML has nan and inf; no field of a scenario means either), else an error naming it."""
     if not math.isfinite(value):

@@ -51,6 +51,7 @@ import numpy as np
 
 from experiments import provenance
 from experiments.sim import overrides, scenario as scenarios
+from experiments.sim.toml_values import plain_name
 from experiments.studies.sweep_cells import PROBLEMS, Cell, cell_is_complete, cell_status, data_sha256, table, write_cell
 
 __all__ = ["Cell", "PROBLEMS", "SweepError", "SweepStats", "cell_is_complete", "cell_status", "data_sha256", "load_spec",
@@ -118,9 +119,7 @@ def _check_fields(spec: dict) -> None:
     for key in ("name", "scenario", "estimators", "seeds"):
         if key not in spec:
             raise SweepError(f"sweep field {key!r} is missing")
-    name = spec["name"]
-    if not name or name in (".", "..") or any(c in name for c in "/\\") or not name.isprintable():
-        raise SweepError(f"name must be a plain name (it names the results' folder: no '/', '\\', '.' or '..'), got {name!r}")
+    plain_name("name", spec["name"], SweepError)
     for key, least in (("seeds", 1), ("seed_base", 0), ("runs_per_task", 1)):
         if spec.get(key, least) < least:
             raise SweepError(f"{key} must be >= {least}, got {spec[key]!r}")
