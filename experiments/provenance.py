@@ -52,6 +52,15 @@ def source_sha256() -> str:
     return digest.hexdigest()
 
 
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes (what a stored result's checksum is)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def code_state() -> dict:
     """The code a result was computed with: visloss's version, the git commit and dirtiness, the source hash."""
     return {"visloss": package_version("visloss"), **git_state(), "source_sha256": source_sha256()}

@@ -542,13 +542,37 @@ TABLE_ROW = {"scenario": "paper-sim", "estimator": "hold-last", "max_s_error_px"
 def test_format_table():
     other = dict(TABLE_ROW, scenario="exp-like", estimator="exact", max_s_error_px=math.nan, success=True, us_per_step=7.49)
     expected = "\n".join([
-        "scenario   estimator    max s px   rms s px final s px   max z m drift px/s  us/step success  final px clear m",
-        "-" * 110,
-        "paper-sim  hold-last        1.23   0.000123   9.88e+04     0.012       -2.5       46   False       298   1.536",
-        "exp-like   exact             nan   0.000123   9.88e+04     0.012       -2.5        7    True       298   1.536",
+        "scenario   estimator    max s px   rms s px final s px   max z m drift px/s  us/step success  final px clear m "
+        "steps  ended",
+        "-" * 123,
+        "paper-sim  hold-last        1.23   0.000123   9.88e+04     0.012       -2.5       46   False       298   1.536 "
+        "  600  cut at 600 steps",
+        "exp-like   exact             nan   0.000123   9.88e+04     0.012       -2.5        7    True       298   1.536 "
+        "  600  success",
     ])
-    assert compare.format_table([TABLE_ROW, other]) == expected
+    assert compare.format_table([TABLE_ROW, other], {"paper-sim": 600, "exp-like": 600}) == expected
     assert compare.format_table([]) == "\n".join(expected.split("\n")[:2])
+    # without the caps a run that stopped short of its goal cannot be told from one cut at max_steps
+    assert compare.format_table([TABLE_ROW]).endswith("  600  stopped off the goal")
+
+
+def test_ended_names_why_each_run_stopped():
+    """Each way a run ends has its own words, in the order the loop decides them (an abort or an error first,
+    then a collision, then success), and a run that reached its cap is called cut, not failed."""
+    base = dict(TABLE_ROW, success=False, collided=False, aborted=None, steps=600)
+    assert compare.ended(base, 600) == "cut at 600 steps"
+    assert compare.ended(dict(base, steps=599), 600) == "stopped off the goal"
+    assert compare.ended(dict(base, steps=601), 600) == "cut at 601 steps"
+    assert compare.ended(dict(base, success=True), 600) == "success"
+    assert compare.ended(dict(base, collided=True, success=True), 600) == "collided"
+    assert compare.ended(dict(base, aborted="step 3: a landmark point is behind the camera", collided=True), 600) == \
+        "aborted (step 3: a landmark point is behind the camera)"
+    assert compare.ended(dict(base, aborted="error: overflow"), 600) == "error: overflow"
+    rows = [base, dict(base, success=True), dict(base, scenario="exp-like")]
+    note = compare.cut_note(rows, {"paper-sim": 600, "exp-like": 900}, quick=True)
+    assert note.startswith("note: 1 of 3 runs were cut at max_steps") and f"{compare.QUICK_MAX_STEPS} steps" in note
+    assert "the scenarios' max_steps" in compare.cut_note(rows, {"paper-sim": 600}, quick=False)
+    assert compare.cut_note(rows[1:], {"paper-sim": 600, "exp-like": 900}, quick=True) is None
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -603,7 +627,11 @@ def test_cli_compare_quick(tmp_path, monkeypatch, no_figures, capsys):
     with open(out / "summary.csv", newline="") as fh:
         assert [c["estimator"] for c in csv.DictReader(fh)] == ["exact", "hold-last"]
     printed = capsys.readouterr().out
-    assert printed == compare.format_table(rows) + f"\n\nwrote {out}/ (summary.csv, summary.json, manifest.json, runs/, figures)\n"
+    note = "note: 2 of 2 runs were cut at max_steps before reaching the goal (--quick caps every run at 25 steps): " \
+        "their success is False and their final errors are those of unfinished runs"
+    assert printed == compare.format_table(rows, {"small": 25}) + \
+        f"\n{note}\n\nwrote {out}/ (summary.csv, summary.json, manifest.json, runs/, figures)\n"
+    assert printed.splitlines()[2].endswith("   25  cut at 25 steps")
     manifest = strict_json((out / "manifest.json").read_text())
     assert manifest["command"] == ["visloss", "compare", "--quick"] and manifest["quick"] is True
     assert manifest["scenarios"] == [{**tomllib.loads(path.read_text()), "seed": 3, "max_steps": 25}]

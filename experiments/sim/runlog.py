@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,8 +49,20 @@ class RunLog:
 
     @classmethod
     def load(cls, path: Path) -> "RunLog":
+        """The log at ``path`` (``.npz`` + ``.json``). A damaged or foreign file (truncated, empty, a flipped
+        byte, not a zip, missing fields) raises ``ValueError`` naming the file; a missing one ``OSError``."""
         path = Path(path)
-        meta = provenance.read_json(path.with_suffix(".json"), strict=False)  # logs of older versions too
-        with np.load(path) as data:
-            arrays = {k: data[k] for k in data.files}
-        return cls(meta["scenario"], meta["estimator"], meta["seed"], arrays, meta["timing"], meta.get("aborted"))
+        where = path.with_suffix(".json")
+        try:
+            meta = provenance.read_json(where, strict=False)  # logs of older versions too
+            where = path
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+            where = path.with_suffix(".json")
+            return cls(meta["scenario"], meta["estimator"], meta["seed"], arrays, meta["timing"], meta.get("aborted"))
+        except FileNotFoundError:
+            raise
+        except (ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+            # numpy reports damage as any of these, depending on which byte is wrong
+            reason = f"missing field {exc}" if isinstance(exc, KeyError) else (str(exc).splitlines() or [""])[0]
+            raise ValueError(f"{where}: damaged or not a visloss log ({type(exc).__name__}: {reason})") from None

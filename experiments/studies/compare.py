@@ -30,9 +30,12 @@ from __future__ import annotations
 import csv
 import math
 import multiprocessing
+import os
 import shutil
 import signal
 import sys
+import threading
+import time
 from pathlib import Path
 
 import estimators as _estimators
@@ -46,6 +49,8 @@ DEFAULT_SCENARIOS = ("paper-sim", "exp-like")
 QUICK_MAX_STEPS = 600
 #: The file beside each stored run that says what it was run with (:func:`fingerprint`).
 FINGERPRINT = "run.json"
+#: The files of a stored run whose SHA-256 its fingerprint file keeps (checked before any reuse).
+STORED_FILES = ("log.npz", "log.json", "metrics.json")
 ROW_KEYS = ("scenario", "estimator", "max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m",
             "rms_z_error_m", "drift_px_per_s", "us_per_step", "success", "final_feature_error_px", "min_clearance_m",
             "collided", "omega_flips", "varpi_flips", "omega_total_variation", "steps", "loss_steps", "aborted")
@@ -106,13 +111,38 @@ def error_row(sc: scenarios.Scenario, name: str, message: str) -> dict:
 
 
 def stored_run(sc: scenarios.Scenario, name: str, folder: Path) -> RunLog | None:
-    """The run stored in ``folder`` if its :func:`fingerprint` is this one's, else ``None``."""
+    """The run stored in ``folder`` if its :func:`fingerprint` is this one's and its files are intact, else
+    ``None`` (:func:`check_stored` says why)."""
+    return check_stored(sc, name, folder)[0]
+
+
+def check_stored(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLog | None, str | None]:
+    """``(log, None)`` for a run that can be reused; ``(None, None)`` when nothing is stored or it is of another
+    configuration or code (a silent rerun); ``(None, why)`` when a run of this fingerprint is stored but its
+    files are missing, altered or damaged: every file of :data:`STORED_FILES` must match the SHA-256 that
+    ``run.json`` keeps of it, since a fingerprint alone would reuse a rewritten ``log.npz``."""
     try:
-        if provenance.read_json(folder / FINGERPRINT) == fingerprint(sc, name):
-            return RunLog.load(folder / "log.npz")
-    except (OSError, ValueError, KeyError):
-        pass  # nothing stored, or from another configuration: run it
-    return None
+        stamp = provenance.read_json(folder / FINGERPRINT)
+    except FileNotFoundError:
+        return None, None
+    except (OSError, ValueError) as exc:
+        return None, f"{FINGERPRINT} is unreadable ({type(exc).__name__})"
+    files = stamp.pop("files", None) if isinstance(stamp, dict) else None
+    if stamp != fingerprint(sc, name):
+        return None, None
+    if not isinstance(files, dict) or set(files) != set(STORED_FILES):
+        return None, f"{FINGERPRINT} keeps no checksum of the run's files"
+    for file in STORED_FILES:
+        try:
+            digest = provenance.file_sha256(folder / file)
+        except OSError:
+            return None, f"{file} is missing"
+        if digest != files[file]:
+            return None, f"{file} does not match its checksum (altered or damaged)"
+    try:
+        return RunLog.load(folder / "log.npz"), None
+    except (OSError, ValueError) as exc:
+        return None, str(exc).splitlines()[0]
 
 
 def new_run(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLog | None, dict]:
@@ -125,6 +155,7 @@ def new_run(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLog | N
     except ValueError as exc:
         return None, error_row(sc, name, str(exc).splitlines()[0])
     closed_loop.save_run(log, sc, folder)
+    stamp["files"] = {file: provenance.file_sha256(folder / file) for file in STORED_FILES}
     provenance.write_json(folder / FINGERPRINT, stamp)  # last: a run is stored once this exists
     return log, row(log, sc)
 
@@ -160,8 +191,18 @@ def pool_size(workers: int | None, new_runs: int) -> int:
     return n if n >= 2 else 1
 
 
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it writes the rows and stops the pool
+def _worker_start(parent: int) -> None:
+    """A pool worker's set-up: Ctrl-C is the parent's (it writes the rows and stops the pool), and the worker
+    ends itself once ``parent`` is gone. A parent killed outright (SIGKILL, the OOM killer) cannot terminate
+    its pool, and an orphan would finish its runs on cores nobody asked for."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_end_with_parent, args=(parent,), name="visloss-watchdog", daemon=True).start()
+
+
+def _end_with_parent(parent: int, every_s: float = 0.5) -> None:
+    while os.getppid() == parent:
+        time.sleep(every_s)
+    os._exit(1)
 
 
 def _new_run_job(job: tuple) -> tuple:
@@ -173,19 +214,23 @@ def _new_runs_task(task: list[tuple]) -> list[tuple]:
     return [_new_run_job(job) for job in task]
 
 
-def runs(jobs: list, out: Path, workers: int | None = None, start_pool=None):
+def runs(jobs: list, out: Path, workers: int | None = None, start_pool=None, damaged: list | None = None):
     """Yield ``(index, log, row, reused)`` for every ``(scenario, estimator)`` job as it finishes: stored runs
     first (read here), then new runs, in this process or spread over :func:`pool_size` processes, one task per
     estimator (its imports and compilation paid once). Each run depends only on its scenario (seed included)
     and estimator, so where it runs does not change its numbers.
 
     ``start_pool(n)`` gives the pool of ``n`` processes (the caller's, which it closes); by default one made
-    and closed here."""
+    and closed here. ``damaged`` (a list) receives ``(folder, why)`` of each stored run recomputed because its
+    files failed their check (:func:`check_stored`)."""
     new = []
     for i, (sc, name) in enumerate(jobs):
-        log = stored_run(sc, name, out / "runs" / sc.name / name)
+        folder = out / "runs" / sc.name / name
+        log, why = check_stored(sc, name, folder)
         if log is None:
-            new.append((i, sc, name, out / "runs" / sc.name / name))
+            new.append((i, sc, name, folder))
+            if why is not None and damaged is not None:
+                damaged.append((folder, why))
         else:
             yield i, log, row(log, sc), True
     tasks: dict[str, list] = {}
@@ -203,9 +248,13 @@ def runs(jobs: list, out: Path, workers: int | None = None, start_pool=None):
         return
     if start_pool is None:
         with _Workers() as own:
-            yield from runs(jobs, out, workers, own.start)
+            yield from _pooled(own.start(n), groups)
         return
-    for results in start_pool(n).imap_unordered(_new_runs_task, groups):
+    yield from _pooled(start_pool(n), groups)
+
+
+def _pooled(pool, groups: list[list]):
+    for results in pool.imap_unordered(_new_runs_task, groups):
         for result in results:
             yield *result, False
 
@@ -220,7 +269,7 @@ class _Workers:
 
     def start(self, n: int):
         if self.pool is None:
-            self.pool = multiprocessing.get_context("spawn").Pool(n, initializer=_ignore_sigint)
+            self.pool = multiprocessing.get_context("spawn").Pool(n, initializer=_worker_start, initargs=(os.getpid(),))
         return self.pool
 
     def map(self, fn, items) -> list:
@@ -261,10 +310,11 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
         estimators={n: dict(_estimators.spec(n).properties) for n in names},
         scenarios=[sc.source | {"seed": sc.seed, "max_steps": sc.max_steps} for sc in built])
     done: dict[int, tuple] = {}
+    damaged: list[tuple[Path, str]] = []
     bar = _progress_bar(len(jobs)) if progress else None
     with _Workers() as workers_pool:
         try:
-            for i, log, r, was_reused in runs(jobs, out, workers, workers_pool.start):
+            for i, log, r, was_reused in runs(jobs, out, workers, workers_pool.start, damaged):
                 done[i] = (log, r, was_reused)
                 if bar is not None:
                     bar.update(1)
@@ -278,7 +328,9 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
         rows = [done[i][1] for i in range(len(jobs))]
         write_summary(rows, out)
         reused = sum(done[i][2] for i in done)
-        provenance.write_json(out / "manifest.json", {**manifest, "reused_runs": reused, "set_aside": [str(p) for p in stale]})
+        provenance.write_json(out / "manifest.json", {
+            **manifest, "reused_runs": reused, "set_aside": [str(p) for p in stale],
+            "recomputed": [{"run": str(folder), "why": why} for folder, why in damaged]})
         from experiments.plots.runs import comparison_figures
 
         logs = {(sc.name, name): done[i][0] for i, (sc, name) in enumerate(jobs) if done[i][0] is not None}
@@ -303,17 +355,45 @@ def write_summary(rows: list[dict], out: Path) -> None:
         writer.writerows(rows)
 
 
-def format_table(rows: list[dict]) -> str:
+def ended(r: dict, max_steps: int | None = None) -> str:
+    """Why a run ended, in words: ``success``, ``collided``, ``aborted (...)``, the error of a run that raised,
+    ``cut at N steps`` (it reached ``max_steps`` first: an unfinished run, not a failed one) or ``stopped off
+    the goal`` (it believed the task done while the true features were off ``s*``)."""
+    if r["aborted"]:
+        return r["aborted"] if str(r["aborted"]).startswith("error:") else f"aborted ({r['aborted']})"
+    if r["collided"]:
+        return "collided"
+    if r["success"]:
+        return "success"
+    if max_steps is not None and r["steps"] >= max_steps:
+        return f"cut at {r['steps']} steps"
+    return "stopped off the goal"
+
+
+def format_table(rows: list[dict], max_steps: dict[str, int] | None = None) -> str:
+    """The console table; ``max_steps`` (scenario name -> its cap) lets the last column tell a run cut short."""
+    caps = max_steps or {}
     head = (f"{'scenario':<10} {'estimator':<10} {'max s px':>10} {'rms s px':>10} {'final s px':>10} {'max z m':>9} "
-            f"{'drift px/s':>10} {'us/step':>8} {'success':>7} {'final px':>9} {'clear m':>7}")
+            f"{'drift px/s':>10} {'us/step':>8} {'success':>7} {'final px':>9} {'clear m':>7} {'steps':>5}  ended")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
             f"{r['scenario']:<10} {r['estimator']:<10} {r['max_s_error_px']:>10.3g} {r['rms_s_error_px']:>10.3g} "
             f"{r['final_s_error_px']:>10.3g} {r['max_z_error_m']:>9.2g} {r['drift_px_per_s']:>10.3g} "
-            f"{r['us_per_step']:>8.0f} {str(r['success']):>7} {r['final_feature_error_px']:>9.3g} {r['min_clearance_m']:>7.3f}"
+            f"{r['us_per_step']:>8.0f} {str(r['success']):>7} {r['final_feature_error_px']:>9.3g} {r['min_clearance_m']:>7.3f} "
+            f"{r['steps']:>5}  {ended(r, caps.get(r['scenario']))}"
         )
     return "\n".join(lines)
+
+
+def cut_note(rows: list[dict], max_steps: dict[str, int], quick: bool) -> str | None:
+    """The line under the table when runs were cut at ``max_steps`` (``--quick`` caps every run)."""
+    cut = [r for r in rows if ended(r, max_steps.get(r["scenario"])).startswith("cut at")]
+    if not cut:
+        return None
+    why = f"--quick caps every run at {QUICK_MAX_STEPS} steps" if quick else "the scenarios' max_steps"
+    return (f"note: {len(cut)} of {len(rows)} runs were cut at max_steps before reaching the goal ({why}): their "
+            "success is False and their final errors are those of unfinished runs")
 
 
 def main(args) -> int:
@@ -332,11 +412,17 @@ def main(args) -> int:
         chosen["figure_formats"] = ("png", "pdf")
     rows = run_compare(sources, names, out, quick=quick, seed=args.seed, progress=not args.no_progress,
                        argv=["visloss", *sys.argv[1:]], measurement=None if args.replay else args.measurement, **chosen)
-    print(format_table(rows))
     stored = provenance.read_json(out / "manifest.json") if (out / "manifest.json").is_file() else {}
+    caps = {sc["name"]: sc["max_steps"] for sc in stored.get("scenarios", ()) if "name" in sc and "max_steps" in sc}
+    print(format_table(rows, caps))
+    note = cut_note(rows, caps, quick)
+    if note:
+        print(note)
     if stored.get("reused_runs"):
         print(f"\nreused {stored['reused_runs']} of {len(rows)} runs stored in {out}/runs (same configuration and code)")
     for path in stored.get("set_aside", ()):
         print(f"set aside {path}: not part of this comparison")
+    for entry in stored.get("recomputed", ()):
+        print(f"recomputed {entry['run']}: {entry['why']}")
     print(f"\nwrote {out}/ (summary.csv, summary.json, manifest.json, runs/, figures)")
     return 0
