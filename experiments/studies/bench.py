@@ -11,6 +11,7 @@ orders of magnitude and compare ratios within one run.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import platform
@@ -50,7 +51,10 @@ def batch_for(est, batch: int, slow_batch: int) -> int:
     return batch if est.properties()["batched"] else min(batch, slow_batch)
 
 
-def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None, slow_batch: int = 2000) -> list[dict]:
+def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None, slow_batch: int = 2000,
+        on_row=None) -> list[dict]:
+    """One row per estimator (``exact`` first: the others' ratios are to it), then the two ``solve_ivp``
+    references; ``on_row(row)`` is called as each is measured, so a long bench shows its rows as they come."""
     rng = np.random.default_rng(seed)
     psi = random_state(rng, N_POINTS)
     qdot, theta = np.array([0.3, 0.4, -0.2]), 0.3
@@ -60,7 +64,9 @@ def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None, slo
     TH = rng.uniform(-1.2, 1.2, batch)
 
     # The registered "scipy" estimator is the solve_ivp rows below, named by method and tolerance.
-    contenders = [(name, estimators.create(name)) for name in (names or estimators.names()) if name != "scipy"]
+    chosen = [name for name in (names or estimators.names()) if name != "scipy"]
+    chosen.sort(key=lambda name: name != "exact")
+    contenders = [(name, estimators.create(name)) for name in chosen]
     contenders += [
         ("solve_ivp DOP853 1e-10", estimators.create("scipy", method="DOP853", rtol=1e-10, atol=1e-10)),
         ("solve_ivp RK45 1e-10", estimators.create("scipy", method="RK45", rtol=1e-10, atol=1e-10)),
@@ -83,27 +89,35 @@ def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None, slo
         rows.append({"estimator": label, "us_single": single * 1e6, "ns_per_sample": batched * 1e9,
                      "ns_per_sample_min": fastest * 1e9, "B": B, "point_steps_per_s": N_POINTS / batched,
                      "error": err})
+        if on_row is not None:
+            on_row(rows[-1])
     return rows
 
 
-def report(rows: list[dict], batch: int | None = None) -> str:
-    base = next(r for r in rows if r["estimator"] == "exact")
-    ivp = next(r for r in rows if r["estimator"].startswith("solve_ivp DOP853"))
+def report_head(batch: int) -> list[str]:
+    """The lines above the table: the machine, what is timed, the column heads."""
     head = (f"{'estimator':<24} {'single us':>10} {'x exact':>8} {'batched ns/sample':>18} {'min':>7} {'B':>7} "
             f"{'point-steps/s':>14} {'x exact':>8} {'error vs truth':>15}")
-    batch = batch or max(r["B"] for r in rows)
-    lines = [machine_line(machine()),
-             f"n = {N_POINTS} points, dt = {DT} s; batched: median (and min) of timed calls on exactly B samples "
-             f"(B = {batch}; estimators declaring batched = False loop in Python and are timed on the B shown)",
-             head, "-" * len(head)]
-    for r in rows:
-        lines.append(
-            f"{r['estimator']:<24} {r['us_single']:>10.2f} {r['us_single'] / base['us_single']:>8.1f} "
-            f"{r['ns_per_sample']:>18.1f} {r['ns_per_sample_min']:>7.1f} {r['B']:>7d} {r['point_steps_per_s']:>14.3g} "
-            f"{r['ns_per_sample'] / base['ns_per_sample']:>8.2f} {r['error']:>15.2e}"
-        )
+    return [machine_line(machine()),
+            f"n = {N_POINTS} points, dt = {DT} s; batched: median (and min) of timed calls on exactly B samples "
+            f"(B = {batch}; estimators declaring batched = False loop in Python and are timed on the B shown)",
+            head, "-" * len(head)]
+
+
+def report_line(r: dict, base: dict | None) -> str:
+    """One row of the table; ``base`` is exact's row (its ratios are 1; without it, none are shown)."""
+    single = f"{r['us_single'] / base['us_single']:>8.1f}" if base else f"{'':>8}"
+    batched = f"{r['ns_per_sample'] / base['ns_per_sample']:>8.2f}" if base else f"{'':>8}"
+    return (f"{r['estimator']:<24} {r['us_single']:>10.2f} {single} {r['ns_per_sample']:>18.1f} "
+            f"{r['ns_per_sample_min']:>7.1f} {r['B']:>7d} {r['point_steps_per_s']:>14.3g} {batched} {r['error']:>15.2e}")
+
+
+def report_targets(rows: list[dict]) -> list[str]:
+    """The lines under the table: each target of the speed issue against what was measured."""
+    base = next(r for r in rows if r["estimator"] == "exact")
+    ivp = next(r for r in rows if r["estimator"].startswith("solve_ivp DOP853"))
     speedup = ivp["us_single"] / base["us_single"]
-    lines += [
+    lines = [
         "",
         "(x exact: time / exact's time, single and batched: below 1 is faster)",
         "targets:",
@@ -118,10 +132,16 @@ def report(rows: list[dict], batch: int | None = None) -> str:
                      f"{ivp['us_single'] / fast['us_single']:.0f}x solve_ivp DOP853")
         lines.append(f"  exact-numba batched >= 1e8 and >= 3x exact:    {fast['point_steps_per_s']:.3g} point-steps/s, "
                      f"{base['ns_per_sample'] / fast['ns_per_sample']:.2f}x (B = {fast['B']})")
-    return "\n".join(lines)
+    return lines
 
 
-def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int = 0) -> list[dict]:
+def report(rows: list[dict], batch: int | None = None) -> str:
+    base = next(r for r in rows if r["estimator"] == "exact")
+    batch = batch or max(r["B"] for r in rows)
+    return "\n".join([*report_head(batch), *(report_line(r, base) for r in rows), *report_targets(rows)])
+
+
+def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int = 0, on_row=None) -> list[dict]:
     """Point-steps per second of ``exact`` (numpy), ``exact-numba`` (where installed) and ``exact-jax``
     against the batch size.
 
@@ -161,35 +181,60 @@ def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int
         rows.append({"B": B, "numpy": B * N_POINTS / t_np, "numba": B * N_POINTS / t_nb if fast else math.nan,
                      "jax_interface": B * N_POINTS / t_jx,
                      "jax_kernel": B * N_POINTS / t_k, "compile_s": max(first - t_jx, 0.0)})
+        if on_row is not None:
+            on_row(rows[-1])
     return rows
 
 
-def sweep_report(rows: list[dict]) -> str:
+def sweep_head() -> list[str]:
     head = (f"{'B':>9} {'exact numpy':>13} {'exact-numba':>13} {'exact-jax':>13} {'jax kernel':>13} {'numba/numpy':>12} "
             f"{'jax/numpy':>10} {'compile s':>10}")
-    lines = [machine_line(machine()),
-             "point-steps per second, n = 9 (exact-numba, exact-jax: via the interface; kernel: jitted, arrays in JAX)",
-             head, "-" * len(head)]
-    for r in rows:
-        lines.append(f"{r['B']:>9d} {r['numpy']:>13.3g} {r['numba']:>13.3g} {r['jax_interface']:>13.3g} "
-                     f"{r['jax_kernel']:>13.3g} {r['numba'] / r['numpy']:>12.2f} {r['jax_interface'] / r['numpy']:>10.2f} "
-                     f"{r['compile_s']:>10.3f}")
-    return "\n".join(lines)
+    return [machine_line(machine()),
+            "point-steps per second, n = 9 (exact-numba, exact-jax: via the interface; kernel: jitted, arrays in JAX)",
+            head, "-" * len(head)]
+
+
+def sweep_line(r: dict) -> str:
+    return (f"{r['B']:>9d} {r['numpy']:>13.3g} {r['numba']:>13.3g} {r['jax_interface']:>13.3g} "
+            f"{r['jax_kernel']:>13.3g} {r['numba'] / r['numpy']:>12.2f} {r['jax_interface'] / r['numpy']:>10.2f} "
+            f"{r['compile_s']:>10.3f}")
+
+
+def sweep_report(rows: list[dict]) -> str:
+    return "\n".join([*sweep_head(), *map(sweep_line, rows)])
 
 
 def main(args) -> int:
     """``visloss bench`` (arguments in :mod:`experiments.cli`)."""
     if args.sweep:
         sizes = (1, 100, 10_000) if args.quick else (1, 10, 100, 1_000, 10_000, 100_000, 1_000_000)
-        print(sweep_report(batch_sweep(sizes, seed=args.seed)))
+        show = functools.partial(print, flush=True)
+        for line in sweep_head():
+            show(line)
+        batch_sweep(sizes, seed=args.seed, on_row=lambda r: show(sweep_line(r)))
         return 0
     batch = 2000 if args.quick else args.batch
     slow_batch = getattr(args, "slow_batch", 2000)
-    print(report(run(batch=batch, seed=args.seed, names=args.estimators, slow_batch=slow_batch), batch))
+    # each section, and each row, printed as it is measured: the whole bench takes minutes
+    names = args.estimators
+    if names and "exact" not in names:
+        names = ["exact", *names]  # every ratio is to exact's row
+    show = functools.partial(print, flush=True)
+    for line in report_head(batch):
+        show(line)
+    measured: list[dict] = []  # exact's row comes first: the base of every ratio
+
+    def on_row(r: dict) -> None:
+        measured.append(r)
+        show(report_line(r, measured[0]))
+
+    rows = run(batch=batch, seed=args.seed, names=names, slow_batch=slow_batch, on_row=on_row)
+    for line in report_targets(rows):
+        show(line)
     if not (args.quick or getattr(args, "no_loop", False)):
         from experiments.studies import bench_loop
 
-        print("\nclosed loop: whole `visloss run paper-sim --estimator exact --no-figures` processes, "
-              "against one-period DOP853 integrations timed around them")
-        print(bench_loop.report(bench_loop.run()))
+        show("\nclosed loop: whole `visloss run paper-sim --estimator exact --no-figures` processes, "
+             "against one-period DOP853 integrations timed around them (about a minute)")
+        show(bench_loop.report(bench_loop.run()))
     return 0

@@ -54,14 +54,16 @@ from experiments.sim import overrides, scenario as scenarios
 from experiments.sim.toml_values import plain_name
 from experiments.studies.sweep_cells import PROBLEMS, Cell, cell_is_complete, cell_status, data_sha256, table, write_cell
 
-__all__ = ["Cell", "PROBLEMS", "SweepError", "SweepStats", "cell_is_complete", "cell_status", "data_sha256", "load_spec",
-           "main", "plan", "report", "run_cell", "run_sweep", "set_path", "table", "write_cell"]
+__all__ = ["Cell", "PROBLEMS", "SweepError", "SweepStats", "cell_is_complete", "cell_status", "data_sha256", "describe_spec", "load_spec",
+           "main", "plan", "report", "run_cell", "run_sweep", "set_path", "shipped_specs", "spec_path", "table", "with_seeds", "write_cell"]
 SPEC_FIELDS = {"name": str, "scenario": str, "estimators": list, "seeds": int, "seed_base": int,
                "runs_per_task": int, "max_steps": int, "grid": dict, "cells": list}
 METRICS = ("max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m", "rms_z_error_m", "drift_px_per_s",
            "us_per_step", "success", "final_feature_error_px", "min_clearance_m", "collided", "steps", "loss_steps",
            "aborted")
 TIMING_COLUMNS = ("us_per_step",)  # the only columns that differ between reruns
+#: The shipped specifications (``visloss sweeps``; ``visloss sweep NAME`` runs one).
+SPEC_DIR = Path(__file__).resolve().parent.parent / "sweeps"
 
 
 class SweepError(ValueError):
@@ -73,13 +75,48 @@ def set_path(doc: dict, path: str, value) -> None:
     overrides.set_path(doc, path, value, error=SweepError)
 
 
-def load_spec(path: Path) -> dict:
+def load_spec(path: Path | str) -> dict:
+    """A sweep specification: a TOML file by path, or a shipped one by name (:func:`shipped_specs`)."""
+    path = spec_path(path)
     try:
-        return tomllib.loads(Path(path).read_text())
+        return tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise SweepError(f"sweep specification not found: {path}") from None
+        shipped = ", ".join(shipped_specs()) or "none"
+        raise SweepError(f"sweep specification not found: {path} (shipped specifications: {shipped}; "
+                         "`visloss sweeps` lists them)") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"{path}: not valid TOML: {exc}") from None
+
+
+def shipped_specs() -> list[str]:
+    """Names of the sweep specifications that travel with the package (``experiments/sweeps/*.toml``)."""
+    return sorted(p.stem for p in SPEC_DIR.glob("*.toml"))
+
+
+def spec_path(name_or_path: Path | str) -> Path:
+    """The file of a specification: a path as given, or a shipped name without a suffix."""
+    path = Path(name_or_path)
+    if not path.suffix and not path.exists() and (SPEC_DIR / f"{path}.toml").is_file():
+        return SPEC_DIR / f"{path}.toml"
+    return path
+
+
+def describe_spec(name: str) -> str:
+    """One line of ``visloss sweeps``: the name, the runs it makes and the first comment line of its file."""
+    path = SPEC_DIR / f"{name}.toml"
+    text = path.read_text()
+    comment = next((line.lstrip("# ").strip() for line in text.splitlines() if line.startswith("#")), "")
+    spec = tomllib.loads(text)
+    cells = math.prod(len(v) for v in spec.get("grid", {}).values()) if "grid" in spec else len(spec.get("cells", [{}]))
+    runs = cells * len(spec.get("estimators", ())) * int(spec.get("seeds", 0))
+    return f"{name:<18} {runs:>6} runs  {comment}"
+
+
+def with_seeds(spec: dict, seeds: int | None) -> dict:
+    """``spec`` with ``seeds`` seeds (``--seeds N``: a smaller first try of a shipped campaign)."""
+    if seeds is None:
+        return spec
+    return {**spec, "seeds": seeds, "runs_per_task": min(int(spec.get("runs_per_task", 1)), seeds)}
 
 
 def plan(spec: dict, base: dict | None = None) -> list[Cell]:
@@ -436,8 +473,8 @@ def main(args) -> int:
             print(f"note: {short} runs stopped at max_steps before reaching the goal (success = False)")
         return 0
     if len(words) != 1:
-        raise SweepError("usage: visloss sweep SPEC.toml [--out DIR] [--scheduler ADDRESS] [--workers N]")
-    spec = load_spec(Path(words[0]))
+        raise SweepError("usage: visloss sweep SPEC.toml|NAME [--seeds N] [--out DIR] [--scheduler ADDRESS] [--workers N]")
+    spec = with_seeds(load_spec(words[0]), getattr(args, "seeds", None))
     out = Path(args.out or f"results/sweep-{spec.get('name', 'sweep')}")
     stats = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress)
     for key, status in stats.repaired:
