@@ -13,7 +13,7 @@ import re
 
 import numpy as np
 
-from robot._checks import reject_boolean
+from robot._checks import number, reject_boolean
 from robot.geometry import RobotGeometry
 
 
@@ -46,14 +46,14 @@ def scalar(name: str, value) -> float:
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a real number, got {name} = {value!r}") from None
     if not np.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {name} = {out!r}")
+        raise ValueError(f"{name} must be finite, got {name} = {number(out)}")
     return out
 
 
 def first_bad(name: str, arr: np.ndarray, bad: np.ndarray, rule: str) -> ValueError:
     idx = tuple(int(i) for i in np.argwhere(bad)[0])
     where = f"{name}[{', '.join(map(str, idx))}]" if idx else name
-    return ValueError(f"{name} must be {rule}, got {where} = {float(arr[idx])!r}")
+    return ValueError(f"{name} must be {rule}, got {where} = {number(arr[idx])}")
 
 
 def check_covariance(name: str, M, size: int) -> np.ndarray:
@@ -170,7 +170,7 @@ def check_psi_values(psi: np.ndarray) -> None:
     if not (z > 0).all():
         b, i = np.argwhere(~(z > 0))[0]
         where = f"z[{i}]" if psi.ndim == 1 else f"z[{b}, {i}]"
-        raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {float(z[b, i])!r}")
+        raise ValueError(f"depth z must be > 0 (a point at or behind the camera), got {where} = {number(z[b, i])}")
 
 
 def per_sample(name: str, value, B: int, single: bool) -> np.ndarray:
@@ -260,7 +260,7 @@ def raise_if_depth_crossing(psi, qdot, theta, dt, geometry: RobotGeometry, f: fl
         if (depths <= 0).any():
             points = np.nonzero((depths <= 0).any(axis=0))[0]
             raise DepthCrossingError(
-                f"depth of point {int(points[0])} (sample {b}) reaches 0 within the period (dt = {T!r} s): "
+                f"depth of point {int(points[0])} (sample {b}) reaches 0 within the period (dt = {number(T)} s): "
                 f"the point crosses the camera plane (the integrator failed: {str(cause).splitlines()[0][:120]})",
                 np.full(points.size, b),
                 points,
@@ -279,14 +279,14 @@ def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:
         return
     if (z > 0).all() and np.isfinite(z).all():
         b, j = (int(i) for i in np.argwhere(~finite)[0])
-        raise ValueError(f"the propagation overflowed: sample {b} gives psi[{j}] = {float(out[b, j])!r} from "
-                         f"psi[{j}] = {float(psi[b, j])!r} (inputs too large for float64)")
+        raise ValueError(f"the propagation overflowed: sample {b} gives psi[{j}] = {number(out[b, j])} from "
+                         f"psi[{j}] = {number(psi[b, j])} (inputs too large for float64)")
     bad_z = ~(z > 0) | ~finite[:, 2 * n :] | ~finite[:, : 2 * n].reshape(-1, n, 2).all(axis=2)
     samples, points = np.nonzero(bad_z)
     b, i = int(samples[0]), int(points[0])
     raise DepthCrossingError(
-        f"depth of point {i} (sample {b}) reached 0 within the period (dt = {float(row(dt, b)[0])!r} s, "
-        f"z_k = {float(psi[b, 2 * n + i])!r}): the point crossed the camera plane and has no projection",
+        f"depth of point {i} (sample {b}) reached 0 within the period (dt = {number(row(dt, b)[0])} s, "
+        f"z_k = {number(psi[b, 2 * n + i])}): the point crossed the camera plane and has no projection",
         samples,
         points,
     )
@@ -304,5 +304,5 @@ def positive(name: str, value, allow_zero: bool = False) -> float:
     """``value`` as a finite number > 0 (or >= 0 with ``allow_zero``)."""
     out = scalar(name, value)
     if not (out >= 0 if allow_zero else out > 0):
-        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {name} = {value!r}")
+        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {name} = {number(value)}")
     return out

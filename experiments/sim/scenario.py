@@ -42,6 +42,7 @@ import numpy as np
 
 from control.controller import ControlParams
 from control.risk import Envelopes
+from robot._checks import number
 from robot.camera import PinholeCamera
 from robot.sim.encoders import EncoderModel
 from robot.geometry import RobotGeometry
@@ -87,7 +88,7 @@ class HandOcclusion:
 
     def __post_init__(self) -> None:
         if self.delay_steps < 0:
-            raise ValueError(f"delay_steps must be >= 0, got delay_steps = {self.delay_steps!r}")
+            raise ValueError(f"delay_steps must be >= 0, got delay_steps = {number(self.delay_steps)}")
 
 
 @dataclass(frozen=True)
@@ -172,7 +173,7 @@ def _build(cls, where: str, data: dict, renames: dict[str, str] | None = None, s
         kwargs[target] = _coerce(f"{where}.{key}", value, hints[target])
         for v in kwargs[target] if isinstance(kwargs[target], tuple) else (kwargs[target],):
             if isinstance(v, float) and not math.isfinite(v):
-                raise ScenarioError(f"[{where}]: {key} must be a finite number, got {key} = {kwargs[target]!r}")
+                raise ScenarioError(f"[{where}]: {key} must be a finite number, got {key} = {number(kwargs[target])}")
     try:
         return cls(**kwargs)
     except ValueError as exc:
@@ -204,26 +205,26 @@ def _top_fields(data: dict) -> dict:
         top[key] = _coerce(key, data[key], kind)
     _plain_name("name", top["name"])
     if top["seed"] < 0:
-        raise ScenarioError(f"seed must be >= 0, got {top['seed']!r}")
+        raise ScenarioError(f"seed must be >= 0, got {number(top['seed'])}")
     if top["stop_threshold_px"] is None:
         top["stop_threshold_px"] = top["success_threshold_px"]
     for key in ("success_threshold_px", "stop_threshold_px"):
         if not top[key] > 0:
-            raise ScenarioError(f"{key} must be > 0 pixels, got {top[key]!r}")
+            raise ScenarioError(f"{key} must be > 0 pixels, got {number(top[key])}")
     if not top["sample_period"] > 0:
-        raise ScenarioError(f"sample_period must be > 0 seconds, got {top['sample_period']!r}")
+        raise ScenarioError(f"sample_period must be > 0 seconds, got {number(top['sample_period'])}")
     for key in ("success_threshold_px", "stop_threshold_px", "sample_period"):
         _finite(key, top[key])
     if not 0 <= top["sample_period_jitter"] < top["sample_period"] / 3:
-        raise ScenarioError(f"sample_period_jitter must be in [0, sample_period / 3), got {top['sample_period_jitter']!r}")
+        raise ScenarioError(f"sample_period_jitter must be in [0, sample_period / 3), got {number(top['sample_period_jitter'])}")
     if top["max_steps"] < 1:
-        raise ScenarioError(f"max_steps must be >= 1, got {top['max_steps']!r}")
+        raise ScenarioError(f"max_steps must be >= 1, got {number(top['max_steps'])}")
     if top["measurement"] not in MEASUREMENTS:
         raise ScenarioError(f"measurement must be one of {', '.join(MEASUREMENTS)}, got {top['measurement']!r}")
     if top["depth"] not in DEPTH_SOURCES:
         raise ScenarioError(f"depth must be one of {', '.join(DEPTH_SOURCES)}, got {top['depth']!r}")
     if top["depth_guess"] is not None and not (math.isfinite(top["depth_guess"]) and top["depth_guess"] > 0):
-        raise ScenarioError(f"depth_guess must be a depth > 0 metres, got {top['depth_guess']!r}")
+        raise ScenarioError(f"depth_guess must be a depth > 0 metres, got {number(top['depth_guess'])}")
     if top["depth"] in ("fixed", "ekf") and top["depth_guess"] is None:
         raise ScenarioError(f"depth = {top['depth']!r} needs depth_guess (the guessed depth of the landmark, metres)")
     return top
@@ -250,7 +251,7 @@ def _camera(data: dict, max_steps: int) -> CameraSensor:
             raise ScenarioError(f"[camera] has no field {key!r}; valid fields: {', '.join(valid)}")
     noise = _coerce("camera.feature_noise_px", cam.pop("feature_noise_px", 0.0), float)
     if not noise >= 0:
-        raise ScenarioError(f"camera.feature_noise_px must be >= 0 pixels, got {noise!r}")
+        raise ScenarioError(f"camera.feature_noise_px must be >= 0 pixels, got {number(noise)}")
     _finite("camera.feature_noise_px", noise)
     windows = tuple(_build(ImageFailure, f"failures[{i}]", fl) for i, fl in enumerate(_array_of_tables(data, "failures")))
     for i, w in enumerate(windows):
@@ -288,7 +289,7 @@ def _landmark(data: dict) -> Landmark:
               for k in ("width", "height", "rows", "cols", "normal_angle")}
     for key in ("rows", "cols"):
         if values[key] < 1:
-            raise ScenarioError(f"landmark.{key} must be >= 1, got {values[key]!r}")
+            raise ScenarioError(f"landmark.{key} must be >= 1, got {number(values[key])}")
     return Landmark.grid(_vector("landmark.center", lm["center"], 3), *values.values())
 
 
@@ -337,7 +338,7 @@ def _control(data: dict) -> ControlParams:
             if not 0 <= vals[0] < vals[1] < vals[2]:
                 raise ScenarioError(
                     f"control.{keys[0]}, control.{keys[1]}, control.{keys[2]} must satisfy 0 <= {keys[0]} < {keys[1]} < {keys[2]}, "
-                    f"got {keys[0]} = {vals[0]!r}, {keys[1]} = {vals[1]!r}, {keys[2]} = {vals[2]!r}"
+                    f"got {keys[0]} = {number(vals[0])}, {keys[1]} = {number(vals[1])}, {keys[2]} = {number(vals[2])}"
                 )
             env[name] = Envelopes(*vals, name=keys[0][0])
     control = _build(ControlParams, "control", ctl, skip=("collision", "occlusion"),
@@ -371,17 +372,17 @@ def check(scenario: Scenario) -> None:
     """Reject scenarios that cannot run: robot in an obstacle, landmark behind the camera, ..."""
     clearance = scenario.world.clearance(scenario.start_pose[:2], scenario.limits.radius)
     if clearance <= 0:
-        raise ScenarioError(f"start.pose puts the robot inside an obstacle (clearance {clearance:.3f} m)")
+        raise ScenarioError(f"start.pose puts the robot inside an obstacle (clearance {number(clearance, 3)} m)")
     for table, pose, pan in (("start", scenario.start_pose, scenario.start_pan), ("goal", scenario.goal_pose, scenario.goal_pan)):
         z = camera_coordinates(scenario.landmark.points, pose, pan, scenario.geometry)[:, 2]
         if not (z > 0).all():
             i = int(np.argmin(z))
-            raise ScenarioError(f"landmark point {i} is behind the camera at {table} (depth {z[i]:.3f} m)")
+            raise ScenarioError(f"landmark point {i} is behind the camera at {table} (depth {number(z[i], 3)} m)")
     model, f_model = scenario.model_geometry()
     if scenario.geometry.Dx == 0 or model.Dx == 0:
         raise ScenarioError("robot.Dx (and with calibration.Dx) must be nonzero: J_r is singular (det J_r = Dx)")
     if not f_model > 0:
-        raise ScenarioError(f"camera.f + calibration.f must be > 0, got {f_model!r}")
+        raise ScenarioError(f"camera.f + calibration.f must be > 0, got {number(f_model)}")
     _check_views(scenario)
 
 
@@ -394,7 +395,7 @@ def _check_views(scenario: Scenario) -> None:
         outside = ~((px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height))
         if outside.any():
             i = int(np.flatnonzero(outside)[0])
-            raise ScenarioError(f"landmark point {i} is outside the image at {table} (pixel {px[i, 0]:.1f}, {px[i, 1]:.1f}; "
+            raise ScenarioError(f"landmark point {i} is outside the image at {table} (pixel {number(px[i, 0], 1)}, {number(px[i, 1], 1)}; "
                                 f"the image is {cam.width} x {cam.height})")
     obs = scenario.camera.observe(scenario.world, scenario.landmark, scenario.start_pose, scenario.start_pan,
                                   scenario.geometry, -1, np.random.default_rng(0))  # a throwaway draw: the noise is irrelevant here

@@ -12,6 +12,13 @@ from typing import Any
 
 import numpy as np
 
+from robot._checks import number
+
+#: No number of a scenario comes near this in its unit (m, s, px, rad, gains): 1e6 m is a world of 1000 km,
+#: 1e6 s a period of 11 days. A value beyond it is a typo or a probe, and let in it surfaces far from its
+#: field (a grid 1e300 m wide put a point "behind the camera at depth -4991...", 300 digits on).
+MAX_MAGNITUDE = 1e6
+
 
 class ScenarioError(ValueError):
     """A scenario field is missing, unknown, of the wrong type or out of range."""
@@ -23,10 +30,10 @@ def coerce(where: str, value: Any, kind) -> Any:
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ScenarioError(f"{where} must be a number, got {value!r}")
-        return float(value)
+        return sensible(where, value)
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{where} must be an integer, got {value!r}")
+            raise ScenarioError(f"{where} must be an integer, got {number(value)}")
         return value
     if kind is bool:
         if not isinstance(value, bool):
@@ -55,9 +62,7 @@ def vector(where: str, value, size: int) -> np.ndarray:
     """A list of ``size`` finite numbers as a float array, else an error naming ``where`` (or its entry)."""
     if not isinstance(value, list) or len(value) != size or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
         raise ScenarioError(f"{where} must be a list of {size} numbers, got {value!r}")
-    for i, v in enumerate(value):
-        finite(f"{where}[{i}]", v)
-    return np.array(value, dtype=float)
+    return np.array([finite(f"{where}[{i}]", sensible(f"{where}[{i}]", v)) for i, v in enumerate(value)])
 
 
 def plain_name(where: str, name: str, error: type[ValueError] = ScenarioError) -> str:
@@ -70,5 +75,15 @@ def plain_name(where: str, name: str, error: type[ValueError] = ScenarioError) -
 def finite(where: str, value):
     """``value`` if it is finite (TOML has nan and inf; no field of a scenario means either), else an error naming it."""
     if not math.isfinite(value):
-        raise ScenarioError(f"{where} must be a finite number, got {value!r}")
+        raise ScenarioError(f"{where} must be a finite number, got {number(value)}")
     return value
+
+
+def sensible(where: str, value: int | float) -> float:
+    """``value`` as a float if its magnitude is at most :data:`MAX_MAGNITUDE`, else an error naming ``where``
+    (an int of 400 digits too, which ``float`` would refuse with an OverflowError). nan and inf pass:
+    :func:`finite` names them as not finite."""
+    if abs(value) > MAX_MAGNITUDE and not (isinstance(value, float) and math.isinf(value)):
+        raise ScenarioError(f"{where} = {number(value)} is an absurd magnitude: no number of a scenario exceeds "
+                            f"{MAX_MAGNITUDE:g} in its unit (m, s, px, rad)")
+    return float(value)
