@@ -7,7 +7,7 @@
 See :mod:`estimators.base` for the interface and how to add an estimator.
 """
 
-from estimators.base import DepthCrossingError, Estimator, EstimatorState, Measurement
+from estimators.base import DepthCrossingError, Estimator, EstimatorResultError, EstimatorState, Measurement
 from estimators.registry import (
     ENTRY_POINT_GROUP, EstimatorSpec, PluginWarning, create, get, names, register, reload_plugins, spec, unregister,
 )
@@ -16,6 +16,7 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "DepthCrossingError",
     "Estimator",
+    "EstimatorResultError",
     "EstimatorSpec",
     "EstimatorState",
     "Measurement",

@@ -35,6 +35,21 @@ class DepthCrossingError(ValueError):
         return DepthCrossingError(message, self.samples + offset, self.points)
 
 
+class EstimatorResultError(RuntimeError, ValueError):
+    """An implementation's ``_propagate`` broke the interface: a result of the wrong shape, or a non-finite
+    one from inputs whose true motion stays in front of the camera. The message names the class.
+
+    A fault of the code, not of its inputs, hence a ``RuntimeError``; a ``ValueError`` too (as numpy's
+    ``AxisError`` is an ``IndexError`` and a ``ValueError``), so that the command line's one error boundary
+    and ``compare``'s per-run error rows report it in one line instead of a traceback.
+    """
+
+
+#: Below this magnitude (float64's max ** (1/4)) no product of four inputs overflows; eq. (4)'s terms are
+#: at most cubic in psi, times a velocity. A non-finite result from such inputs is not an overflow.
+NO_OVERFLOW_BELOW = float(np.finfo(float).max) ** 0.25
+
+
 def row(a: np.ndarray, b: int) -> np.ndarray:
     return a if a.shape[0] == 1 else a[b : b + 1]
 
@@ -266,6 +281,33 @@ def raise_if_depth_crossing(psi, qdot, theta, dt, geometry: RobotGeometry, f: fl
                 points,
             ) from cause
     raise cause
+
+
+def raise_if_implementation_fault(out: np.ndarray, psi, qdot, theta, dt, geometry: RobotGeometry, f: float,
+                                  who: str) -> None:
+    """Raise :class:`EstimatorResultError` naming ``who`` (``"Class._propagate"``) if ``out`` has a non-finite entry that neither a depth
+    crossing nor an overflow explains: the inputs of its sample are below :data:`NO_OVERFLOW_BELOW` and their
+    true depths, sampled at 65 instants of the period, stay finite and > 0. Otherwise return, and
+    :func:`check_result` names the cause (a NaN from a plugin was reported as "depth ... reached 0").
+    """
+    bad = ~np.isfinite(out)
+    if not bad.any():
+        return
+    b, j = (int(i) for i in np.argwhere(bad)[0])
+    q, th, T = row(qdot, b)[0], float(row(theta, b)[0]), float(row(dt, b)[0])
+    if max(float(np.abs(psi[b]).max()), float(np.abs(q).max()), abs(th), T) >= NO_OVERFLOW_BELOW:
+        return
+    from robot.landmark import geometric_depths
+
+    with np.errstate(all="ignore"):
+        depths = geometric_depths(psi[b], q, th, np.linspace(0.0, T, 65), geometry, f)
+    if not (np.isfinite(depths).all() and (depths > 0).all()):
+        return
+    raise EstimatorResultError(
+        f"{who} returned a non-finite result, psi[{j}] = {number(out[b, j])} (sample {b}), from finite "
+        f"inputs whose true depths stay > 0 over the period (dt = {number(T)} s, min depth {number(depths.min(), 3)} m):"
+        " a fault of the implementation, not a depth crossing"
+    )
 
 
 def check_result(out: np.ndarray, psi, qdot, theta, dt) -> None:

@@ -66,8 +66,9 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 
 from estimators._checks import (  # noqa: F401  (re-exported: the checks an implementation may call)
-    DepthCrossingError, check_covariance, check_inputs, check_result, in_domain, raise_if_depth_crossing, row,
-    check_psi_values, scalar, screen_single_sample, single_sample_arrays,
+    DepthCrossingError, EstimatorResultError, check_covariance, check_inputs, check_result, in_domain,
+    raise_if_depth_crossing, raise_if_implementation_fault, row, check_psi_values, scalar, screen_single_sample,
+    single_sample_arrays,
 )
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
 
@@ -233,7 +234,10 @@ class Estimator:
             else:
                 out = self._propagate_rows(psi2, qdot2, theta2, dt2)
         out = self._own_result(out, psi, psi2.shape)
-        if not self.result_checked:
+        if not self.result_checked and not in_domain(out):
+            # a NaN from an implementation whose inputs cannot cross nor overflow is its own fault: say so
+            raise_if_implementation_fault(out, psi2, qdot2, theta2, dt2, self.geometry, self.f,
+                                          f"{type(self).__name__}._propagate{self._named()}")
             check_result(out, psi2, qdot2, theta2, dt2)
         return out[0] if single else out
 
@@ -252,9 +256,14 @@ class Estimator:
         if type(out) is not np.ndarray or out.dtype != np.float64:
             out = np.asarray(out, dtype=float)
         if out.shape != shape:
-            raise RuntimeError(f"{type(self).__name__}._propagate returned shape {out.shape} for psi of shape {shape}")
+            raise EstimatorResultError(f"{type(self).__name__}._propagate returned shape {out.shape} for psi of shape "
+                                       f"{shape}{self._named()}")
         # an implementation may return its (validated) input, which can be the caller's own array
         return out.copy() if isinstance(psi, np.ndarray) and np.may_share_memory(out, psi) else out
+
+    def _named(self) -> str:
+        """`` (estimator 'name')`` after the class in a message, if the class declares a name."""
+        return f" (estimator {self.name!r})" if self.name else ""
 
     def _propagate(self, psi: np.ndarray, qdot: np.ndarray, theta: np.ndarray, dt: np.ndarray) -> np.ndarray:
         raise NotImplementedError(f"{type(self).__name__} must implement _propagate")
