@@ -11,6 +11,7 @@ number of features that changes are errors naming them (:class:`experiments.logs
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +19,7 @@ import numpy as np
 
 from experiments.logs import messages
 from experiments.logs.config import LogError
+from robot._checks import number
 
 
 @dataclass(frozen=True)
@@ -45,20 +47,46 @@ class Recording:
         return self.t.size
 
 
-def _from_columns(df, px: float) -> Recording:
+def _numbers(df, columns: list[str], file_lines: bool) -> np.ndarray:
+    """``df[columns]`` as floats, or a :class:`LogError` naming the first cell that is not a number: its column,
+    its row (a step of the log; with its line in the file, for a CSV) and, where it can be read, its stamp.
+
+    Empty cells read as NaN (a point not seen, a period without a velocity); ``to_numpy(float)`` alone
+    says "could not convert string to float: 'abc'", naming neither column nor row.
+    """
+    import pandas as pd
+
+    try:
+        return df[columns].to_numpy(float)
+    except (TypeError, ValueError):
+        pass
+    for col in columns:
+        bad = np.flatnonzero(pd.to_numeric(df[col], errors="coerce").isna().to_numpy() & df[col].notna().to_numpy())
+        if bad.size:
+            i = int(bad[0])
+            t = pd.to_numeric(df["t"], errors="coerce").iloc[i] if "t" in df.columns else math.nan
+            where = f"row {i}" + (f" (line {i + 2} of the file)" if file_lines else "")
+            stamp = f", t = {number(float(t))} s" if math.isfinite(t) else ""
+            raise LogError(f"column {col!r}, {where}{stamp}: {df[col].iloc[i]!r} is not a number")
+    return df[columns].to_numpy(float)  # no cell found to blame: pandas' own error
+
+
+def _from_columns(df, px: float, file_lines: bool = False) -> Recording:
     n = sum(1 for c in df.columns if c.startswith("visible"))
     need = ["t", "theta", "v", "omega", "varpi"] + [f"{a}{i}{b}" for i in range(n) for a, b in
                                                      (("X", "_px"), ("Y", "_px"), ("visible", ""), ("depth", ""))]
     missing = [c for c in need if c not in df.columns]
     if n == 0 or missing:
         raise LogError(f"the log has no column {', '.join(missing) or 'visible0'} (columns: {', '.join(df.columns)})")
+    cols = dict(zip(need, np.ascontiguousarray(_numbers(df, need, file_lines).T)))  # each column contiguous
     s = np.empty((len(df), 2 * n))
-    s[:, 0::2] = df[[f"X{i}_px" for i in range(n)]].to_numpy(float) / px
-    s[:, 1::2] = df[[f"Y{i}_px" for i in range(n)]].to_numpy(float) / px
-    visible = df[[f"visible{i}" for i in range(n)]].to_numpy() > 0.5
-    rec = Recording(df["t"].to_numpy(float), s, visible & np.isfinite(s[:, 0::2]) & np.isfinite(s[:, 1::2]),
-                    df[[f"depth{i}" for i in range(n)]].to_numpy(float), df[["v", "omega", "varpi"]].to_numpy(float),
-                    df["theta"].to_numpy(float), ~np.isfinite(df[["v", "omega", "varpi"]].to_numpy(float)).all(axis=1), px)
+    s[:, 0::2] = np.column_stack([cols[f"X{i}_px"] for i in range(n)]) / px
+    s[:, 1::2] = np.column_stack([cols[f"Y{i}_px"] for i in range(n)]) / px
+    visible = np.column_stack([cols[f"visible{i}"] for i in range(n)]) > 0.5
+    q = np.column_stack([cols["v"], cols["omega"], cols["varpi"]])
+    rec = Recording(cols["t"], s, visible & np.isfinite(s[:, 0::2]) & np.isfinite(s[:, 1::2]),
+                    np.column_stack([cols[f"depth{i}"] for i in range(n)]), q, cols["theta"],
+                    ~np.isfinite(q).all(axis=1), px)
     _check_stamps("t", rec.t)
     return rec
 
@@ -161,7 +189,7 @@ def read_log(path: Path, cfg: dict, progress: bool = False) -> Recording:
             raise LogError(f"{path}: not a readable {path.suffix[1:].upper()} log ({str(exc).splitlines()[0][:160]})") from None
         if len(df) < 2:
             raise LogError(f"{path}: the log has {len(df)} rows; a replay needs two periods or more")
-        return _from_columns(df, geo["focal_px"] / geo["f"])
+        return _from_columns(df, geo["focal_px"] / geo["f"], file_lines=path.suffix == ".csv")
     from rosbags.highlevel import AnyReader
 
     try:

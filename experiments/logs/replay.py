@@ -30,6 +30,7 @@ from experiments import provenance
 from experiments.logs import config as configs
 from experiments.logs.reader import Recording, read_log
 from experiments.sim.metrics import loss_windows
+from robot._checks import number
 from robot.geometry import RobotGeometry
 
 ROW_KEYS = ("window", "start_step", "length_steps", "estimator", "status", "max_s_error_px", "rms_s_error_px",
@@ -66,12 +67,29 @@ def replay_window(rec: Recording, a: int, L: int, name: str, geometry, f: float,
     """``||s_measured - s~||`` in units of ``f`` over steps ``a .. a+L-1`` of one estimator (module docstring)."""
     est = _estimators.create(name, geometry=geometry, f=f)
     z0 = rec.depth[a - 1] if depth is None else np.full(rec.n, depth)
-    state = est.reset(Measurement(s=rec.s[a - 1], visible=rec.visible[a - 1], z=z0))
+    try:
+        state = est.reset(Measurement(s=rec.s[a - 1], visible=rec.visible[a - 1], z=z0))
+    except ValueError as exc:
+        raise configs.LogError(f"{name} cannot start from {_where(rec, a - 1)} (its X, Y and depth columns): "
+                               f"{str(exc).splitlines()[0]}") from exc
     err = np.empty(L)
     for j, k in enumerate(range(a, a + L)):
-        state = est.predict(state, rec.qdot[k], float(rec.theta[k - 1]), float(rec.t[k] - rec.t[k - 1]))
+        qdot, theta, dt = rec.qdot[k], float(rec.theta[k - 1]), float(rec.t[k] - rec.t[k - 1])
+        try:
+            state = est.predict(state, qdot, theta, dt)
+        except ValueError as exc:
+            # the estimator's message names psi's entries, not the log's: say which row's values it was given
+            v, omega, varpi = (number(float(x), 4) for x in qdot)
+            raise configs.LogError(
+                f"{name} fails at {_where(rec, k)}, given its columns v = {v}, omega = {omega}, varpi = {varpi}, "
+                f"theta = {number(theta, 4)} (row {k - 1}'s) and dt = {number(dt, 4)} s: {str(exc).splitlines()[0]}") from exc
         err[j] = np.linalg.norm(rec.s[k] - state.psi[: 2 * rec.n])
     return err
+
+
+def _where(rec: Recording, k: int) -> str:
+    """Row ``k`` of the log as a message names it: its index (a CSV's data row, a bag's features message) and stamp."""
+    return f"row {k} of the log (t = {number(float(rec.t[k]), 6)} s)"
 
 
 def _scores(err_px: np.ndarray, since: np.ndarray) -> dict:
