@@ -26,6 +26,28 @@ COMMANDS = {
 STUDIES = ("ts", "duration", "sources", "depth", "switching", "ablation")
 
 
+def _one_line_warnings() -> None:
+    """Write visloss's own warnings (``ScenarioWarning``, ``PluginWarning``, ...) as the errors are written: one line,
+    ``visloss: warning: ...``, without Python's ``file:line: Category:`` prefix and the source line it quotes.
+
+    ``formatwarning``, not ``showwarning``: a caller that records warnings (``pytest.warns``,
+    ``catch_warnings(record=True)``) still records them. Other packages' warnings keep Python's format.
+    """
+    import warnings
+
+    python_format = warnings.formatwarning
+    if getattr(python_format, "visloss", False):
+        return  # installed by an earlier main() in this process
+
+    def one_line(message, category, filename, lineno, line=None):
+        if category.__module__.split(".")[0] in ("estimators", "control", "robot", "experiments"):
+            return f"visloss: warning: {str(message).splitlines()[0] if str(message) else category.__name__}\n"
+        return python_format(message, category, filename, lineno, line)
+
+    one_line.visloss = True
+    warnings.formatwarning = one_line
+
+
 def count(text: str) -> int:
     """An argparse type: an integer >= 0 (a seed, a number of cases)."""
     try:
@@ -288,6 +310,7 @@ def main(argv: list[str] | None = None) -> int:
     """The one error boundary: an expected failure (a bad scenario, spec, option or estimator name, an
     unusable ``--out``, a missing file) ends in one line on stderr and exit code 2; Ctrl-C in one line and
     130. ``--debug`` (or ``VISLOSS_DEBUG=1``) shows the traceback instead."""
+    _one_line_warnings()
     args = build_parser().parse_args(argv)
     debug = args.debug or os.environ.get("VISLOSS_DEBUG", "") not in ("", "0")
     try:
