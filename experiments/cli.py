@@ -161,7 +161,9 @@ def _sensitivity_and_study(sub) -> None:
 def _logs(sub) -> None:
     p = sub.add_parser("export", help="a run's log as a ROS 2 bag (sqlite3 or MCAP), a ROS 1 bag, CSV or Parquet")
     p.add_argument("run_dir", metavar="RUN_DIR", help="a folder with log.npz and log.json (from `visloss run` or compare's runs/)")
-    p.add_argument("--out", required=True, help="the bag (a folder for ROS 2), .bag, .csv or .parquet file to write")
+    # dest out_file: dispatch's check of a results folder (args.out) does not fit a log file; export checks it
+    p.add_argument("--out", dest="out_file", metavar="OUT", required=True,
+                   help="the bag (a folder for ROS 2), .bag, .csv or .parquet file to write (never overwritten)")
     p.add_argument("--format", choices=["ros2", "mcap", "ros1", "csv", "parquet"], default="ros2",
                    help="ros2 (sqlite3 storage), mcap (ROS 2, MCAP storage), ros1, csv or parquet (default ros2)")
 

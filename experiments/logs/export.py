@@ -85,6 +85,25 @@ def _write_bag(out: Path, cols: dict, sc, n: int, fmt: str, joint: str, topics: 
             put("features", stamp, messages.features(ts, stamp, s, vis, np.array([cols[f"depth{i}"][k] for i in range(n)])))
 
 
+def _check_out(out: Path, fmt: str) -> None:
+    """``--out`` must not exist (export overwrites no log) and its folder must be writable, checked before any work.
+
+    The command line's check of a results folder does not fit here: a ROS 1, CSV or Parquet log is a file,
+    and a ROS 2 bag a folder that the writer makes itself. A sidecar ``OUT.visloss.toml`` left without its
+    log is replaced.
+    """
+    bag = SUFFIXES.get(fmt) is None  # a ROS 2 bag, sqlite3 or MCAP: a folder
+    if out.is_dir() and not bag:
+        raise configs.LogError(f"--out {out} is a folder: a {fmt} log is a file named *{SUFFIXES[fmt]}")
+    if out.exists() and bag and not out.is_dir():
+        raise configs.LogError(f"--out {out} is a file, {fmt} writes a folder (a ROS 2 bag): give a new folder name")
+    if out.exists():
+        what = "folder" if bag else "file"
+        raise configs.LogError(f"--out {out} exists already: export overwrites no log; give a new {what} name or "
+                               f"remove that {what}")
+    provenance.check_output_folder(out.parent, "--out's folder")
+
+
 def export_run(run_dir: Path, out: Path, fmt: str = "ros2") -> list[Path]:
     """Write the run in ``run_dir`` (``log.npz`` + ``log.json``) to ``out`` and its sidecar; returns both paths."""
     run_dir, out = Path(run_dir), Path(out)
@@ -92,8 +111,7 @@ def export_run(run_dir: Path, out: Path, fmt: str = "ros2") -> list[Path]:
         raise configs.LogError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     if not (run_dir / "log.npz").is_file():
         raise configs.LogError(f"{run_dir} holds no log.npz: give a folder `visloss run` or `visloss compare` wrote")
-    if out.exists():
-        raise configs.LogError(f"--out {out} exists already: give a new file name")
+    _check_out(out, fmt)
     want = SUFFIXES.get(fmt)
     if (out.suffix != want) if want else out.suffix in SUFFIXES.values():  # replay tells the formats by the name
         raise configs.LogError(f"--out {out}: a {fmt} log is " + (f"a file named *{want}" if want else
@@ -117,7 +135,7 @@ def export_run(run_dir: Path, out: Path, fmt: str = "ros2") -> list[Path]:
 
 
 def main(args) -> int:
-    paths = export_run(Path(args.run_dir), Path(args.out), args.format)
+    paths = export_run(Path(args.run_dir), Path(args.out_file), args.format)
     print(f"wrote {paths[0]} ({args.format}) and {paths[1]}")
     return 0
 
