@@ -9,7 +9,8 @@ See :mod:`estimators.base` for the interface and how to add an estimator.
 
 from estimators.base import DepthCrossingError, Estimator, EstimatorResultError, EstimatorState, Measurement
 from estimators.registry import (
-    ENTRY_POINT_GROUP, EstimatorSpec, PluginWarning, create, get, names, register, reload_plugins, spec, unregister,
+    ENTRY_POINT_GROUP, EstimatorSpec, PluginWarning, create, declared_properties, get, names, register, reload_plugins,
+    spec, unregister,
 )
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "Measurement",
     "PluginWarning",
     "create",
+    "declared_properties",
     "get",
     "names",
     "register",

@@ -43,6 +43,22 @@ _BUILTINS: dict[str, str] = {
     "ukf": "estimators.ukf:UKFEstimator",
     "exact-jax": "estimators.exact_jax:ExactJaxEstimator",
 }
+#: What each built-in declares where it differs from :meth:`Estimator.properties`'s defaults, so that listing
+#: the estimators (``visloss estimators``) imports none of their backends (filterpy, scipy.integrate and numba
+#: take 0.5-1 s each). ``tests/test_registry.py`` checks every entry against its class.
+_BUILTIN_PROPERTIES: dict[str, dict[str, Any]] = {
+    "exact": {"exact": True},
+    "euler": {"order": 1},
+    "rk4": {"order": 4},
+    "abm4": {"order": 4},
+    "casadi": {},
+    "scipy": {"order": 8, "batched": False},
+    "hold-last": {"baseline": True},
+    "ekf": {"exact": True, "provides_covariance": True, "learns_depth": True},
+    "ukf": {"provides_covariance": True, "learns_depth": True},
+    "exact-jax": {"exact": True, "differentiable": True},
+    "exact-numba": {"exact": True},
+}
 #: Built-ins that need an optional extra: name -> (factory, the module it needs, the extra that installs it).
 #: Registered only where that module is installed (looked up, not imported, on first use).
 _OPTIONAL: dict[str, tuple[str, str, str]] = {
@@ -191,6 +207,18 @@ def spec(name: str) -> EstimatorSpec:
         props = source.properties()
         _declared[name] = props
     return EstimatorSpec(name, factory, dict(props))
+
+
+def declared_properties(name: str) -> dict[str, Any]:
+    """The properties ``name`` declares, as :func:`spec` gives them, without importing a built-in's module
+    (plugins and run-time registrations are read as :func:`spec` reads them)."""
+    if name not in _registry:
+        _load_plugins()
+    if name in _BUILTIN_PROPERTIES and _registry.get(name) == _BUILTINS.get(name, _OPTIONAL.get(name, ("",))[0]):
+        from estimators.base import Estimator
+
+        return {**Estimator.properties(), "name": name, **_BUILTIN_PROPERTIES[name]}
+    return dict(spec(name).properties)
 
 
 def create(name_or_estimator, **options):

@@ -111,6 +111,7 @@ def _run(sub) -> None:
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--frames", action="store_true", help="also draw rendered frames with the detections (frames.png/pdf)")
     p.add_argument("--gif", action="store_true", help="also write an animated GIF of the rendered run (run.gif)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _compare(sub) -> None:
@@ -133,10 +134,13 @@ def _compare(sub) -> None:
 
 def _sweep(sub) -> None:
     p = sub.add_parser("sweep", help="a Monte Carlo campaign on Dask (`visloss sweep SPEC.toml`, `visloss sweep report DIR`)")
-    p.add_argument("args", nargs="+", metavar="SPEC.toml | report DIR")
+    p.add_argument("args", nargs="+", metavar="SPEC.toml | NAME | report DIR",
+                   help="a specification file, the name of a shipped one (`visloss sweeps`), or report DIR")
     p.add_argument("--out", default=None, help="sweep folder (default results/sweep-<name>)")
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster)")
     p.add_argument("--workers", type=positive, default=None, help="LocalCluster workers (default: one per core)")
+    p.add_argument("--seeds", type=positive, default=None,
+                   help="run this many seeds instead of the specification's (e.g. --seeds 4 for a first try)")
     p.add_argument("--allow-partial", action="store_true",
                    help="report: aggregate the cells that verify into DIR/partial/ even if some are missing or fail")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -186,6 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("estimators", help="list the registered estimators and their properties")
     _run(sub)
     sub.add_parser("scenarios", help="list the built-in scenarios")
+    sub.add_parser("sweeps", help="list the shipped sweep specifications (`visloss sweep NAME` runs one)")
     _compare(sub)
     _sweep(sub)
     _sensitivity_and_study(sub)
@@ -225,7 +230,7 @@ def run_command(args) -> int:
     if args.measurement:
         sc = scenarios.with_fields(sc, measurement=args.measurement)
     out = provenance.check_output_folder(Path(args.out or f"results/run-{sc.name}-{args.estimator}"))
-    log = closed_loop.run(sc, args.estimator, seed=args.seed, progress=True)
+    log = closed_loop.run(sc, args.estimator, seed=args.seed, progress=not args.no_progress)
     m = closed_loop.save_run(log, sc, out)
     if not args.no_figures:
         from experiments.plots.runs import run_figures
@@ -282,18 +287,30 @@ def scenarios_command(args) -> int:
     return 0
 
 
+def sweeps_command(args) -> int:
+    from experiments.studies.sweep import SPEC_DIR, describe_spec, shipped_specs
+
+    if not shipped_specs():
+        raise ValueError(f"no shipped sweep specification found in {SPEC_DIR} (is the package installed whole?)")
+    for name in shipped_specs():
+        print(describe_spec(name))
+    print("run one with `visloss sweep NAME` (add --seeds 4 for a first try); its file is in", SPEC_DIR)
+    return 0
+
+
 def estimators_command(args) -> int:
     import estimators
     from estimators.base import order_label
 
     for name in estimators.names():
-        props = estimators.spec(name).properties
+        props = estimators.declared_properties(name)  # no backend imported: the list comes at once
         flags = [k for k in ("batched", "differentiable", "provides_covariance", "learns_depth") if props[k]]
         print(f"{name:<10} order={order_label(props):<9} {' '.join(flags)}")
     return 0
 
 
-LOCAL = {"run": run_command, "study": study_command, "scenarios": scenarios_command, "estimators": estimators_command}
+LOCAL = {"run": run_command, "study": study_command, "scenarios": scenarios_command, "estimators": estimators_command,
+         "sweeps": sweeps_command}
 
 
 def dispatch(args) -> int:

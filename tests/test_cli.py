@@ -17,7 +17,7 @@ from experiments import cli
 def test_every_command_has_a_smoke_test():
     commands = set(cli.build_parser()._subparsers._group_actions[0].choices)
     tested = {"validate", "bench", "estimators", "scenarios", "run", "compare", "sweep", "sensitivity", "study",
-              "export", "replay"}  # export and replay: tests/test_logs.py
+              "export", "replay", "sweeps"}  # export and replay: tests/test_logs.py; sweeps: tests/test_newcomer.py
     assert commands == tested, commands ^ tested
 
 

@@ -44,7 +44,6 @@ import math
 import os
 import shutil
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 import numpy as np
@@ -53,8 +52,9 @@ from experiments import provenance
 from experiments.sim import overrides, scenario as scenarios
 from experiments.sim.toml_values import plain_name
 from experiments.studies.sweep_cells import PROBLEMS, Cell, cell_is_complete, cell_status, data_sha256, table, write_cell
+from experiments.studies.sweep_specs import SPEC_DIR, SweepError, describe_spec, load_spec, shipped_specs, spec_path, with_seeds
 
-__all__ = ["Cell", "PROBLEMS", "SweepError", "SweepStats", "cell_is_complete", "cell_status", "data_sha256", "describe_spec", "load_spec",
+__all__ = ["Cell", "PROBLEMS", "SweepError", "SweepStats", "cell_is_complete", "cell_status", "data_sha256", "SPEC_DIR", "describe_spec", "load_spec",
            "main", "plan", "report", "run_cell", "run_sweep", "set_path", "shipped_specs", "spec_path", "table", "with_seeds", "write_cell"]
 SPEC_FIELDS = {"name": str, "scenario": str, "estimators": list, "seeds": int, "seed_base": int,
                "runs_per_task": int, "max_steps": int, "grid": dict, "cells": list}
@@ -62,61 +62,11 @@ METRICS = ("max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_
            "us_per_step", "success", "final_feature_error_px", "min_clearance_m", "collided", "steps", "loss_steps",
            "aborted")
 TIMING_COLUMNS = ("us_per_step",)  # the only columns that differ between reruns
-#: The shipped specifications (``visloss sweeps``; ``visloss sweep NAME`` runs one).
-SPEC_DIR = Path(__file__).resolve().parent.parent / "sweeps"
-
-
-class SweepError(ValueError):
-    """A sweep specification field is missing, unknown or wrong."""
 
 
 def set_path(doc: dict, path: str, value) -> None:
     """Set ``doc[a][b][...] = value`` for ``path = "a.b..."`` (:func:`experiments.sim.overrides.set_path`)."""
     overrides.set_path(doc, path, value, error=SweepError)
-
-
-def load_spec(path: Path | str) -> dict:
-    """A sweep specification: a TOML file by path, or a shipped one by name (:func:`shipped_specs`)."""
-    path = spec_path(path)
-    try:
-        return tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        shipped = ", ".join(shipped_specs()) or "none"
-        raise SweepError(f"sweep specification not found: {path} (shipped specifications: {shipped}; "
-                         "`visloss sweeps` lists them)") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: not valid TOML: {exc}") from None
-
-
-def shipped_specs() -> list[str]:
-    """Names of the sweep specifications that travel with the package (``experiments/sweeps/*.toml``)."""
-    return sorted(p.stem for p in SPEC_DIR.glob("*.toml"))
-
-
-def spec_path(name_or_path: Path | str) -> Path:
-    """The file of a specification: a path as given, or a shipped name without a suffix."""
-    path = Path(name_or_path)
-    if not path.suffix and not path.exists() and (SPEC_DIR / f"{path}.toml").is_file():
-        return SPEC_DIR / f"{path}.toml"
-    return path
-
-
-def describe_spec(name: str) -> str:
-    """One line of ``visloss sweeps``: the name, the runs it makes and the first comment line of its file."""
-    path = SPEC_DIR / f"{name}.toml"
-    text = path.read_text()
-    comment = next((line.lstrip("# ").strip() for line in text.splitlines() if line.startswith("#")), "")
-    spec = tomllib.loads(text)
-    cells = math.prod(len(v) for v in spec.get("grid", {}).values()) if "grid" in spec else len(spec.get("cells", [{}]))
-    runs = cells * len(spec.get("estimators", ())) * int(spec.get("seeds", 0))
-    return f"{name:<18} {runs:>6} runs  {comment}"
-
-
-def with_seeds(spec: dict, seeds: int | None) -> dict:
-    """``spec`` with ``seeds`` seeds (``--seeds N``: a smaller first try of a shipped campaign)."""
-    if seeds is None:
-        return spec
-    return {**spec, "seeds": seeds, "runs_per_task": min(int(spec.get("runs_per_task", 1)), seeds)}
 
 
 def plan(spec: dict, base: dict | None = None) -> list[Cell]:
