@@ -60,6 +60,71 @@ def test_e_a_step_shows_the_delay_line():
     assert read == [0.0] * 7 + [0.5] + [1.0] * 3
 
 
+@pytest.mark.parametrize("bad", [1.0, 1.5, -0.1, math.nan])
+def test_e_a_delay_fraction_is_refused_outside_zero_to_one(bad):
+    """Module docstring: ``delay_fraction`` lies in [0, 1) (a whole period more is ``delay_steps``)."""
+    with pytest.raises(ValueError, match="delay_fraction"):
+        EncoderModel(delay_fraction=bad)
+
+
+def test_e_a_delay_fraction_accepts_its_bounds():
+    assert EncoderModel(delay_fraction=0.0).delay_fraction == 0.0
+    assert EncoderModel(delay_fraction=math.nextafter(1.0, 0.0)).delay_fraction < 1.0
+
+
+def test_e_velocity_noise_is_one_draw_per_component_added_to_the_reading():
+    """White Gaussian noise of ``velocity_noise_std``: each period the reading is the applied
+    velocity plus three standard normal draws of the run's generator, one per component, scaled by
+    its standard deviation. A twin generator with the same seed gives the draws (not the code).
+
+    Tolerance 1e-15 absolute: the blend with delay 0 is the applied value itself, plus one product
+    and one sum of O(1) values."""
+    std = np.array([0.1, 0.2, 0.3])
+    enc = Encoders(EncoderModel(velocity_noise_std=tuple(std)))
+    rng, twin = np.random.default_rng(SEED), np.random.default_rng(SEED)
+    for k in range(6):
+        q = enc.read_velocity(ramp(k), rng)
+        want = ramp(k) + twin.standard_normal(3) * std
+        np.testing.assert_allclose(q, want, rtol=0, atol=1e-15, err_msg=f"period {k}")
+
+
+def test_e_pan_noise_is_one_draw_added_to_the_angle():
+    """``pan_noise_std``: the pan reading is the angle plus one N(0, std) draw of the run's generator
+    (a twin generator gives it). Tolerance 1e-15 rad: one sum of O(1) values."""
+    enc = Encoders(EncoderModel(pan_noise_std=0.05))
+    rng, twin = np.random.default_rng(SEED), np.random.default_rng(SEED)
+    for k in range(6):
+        theta = 0.1 * k - 0.2
+        assert enc.read_pan(theta, rng) == pytest.approx(theta + twin.normal(0.0, 0.05), abs=1e-15)
+
+
+def test_e_noiseless_encoders_draw_nothing_from_the_generator():
+    """All effects are off by default: readings without noise are exact and take no random number,
+    so the run's generator (shared with the other sensors) is where it was: turning the encoders'
+    noise off changes nothing else in a seeded run."""
+    enc = Encoders(EncoderModel(delay_steps=1, delay_fraction=0.5, drift=(0.01, 0.0, -0.02)))
+    rng = np.random.default_rng(SEED)
+    before = rng.bit_generator.state
+    for k in range(4):
+        enc.read_velocity(ramp(k), rng)
+        assert enc.read_pan(0.3 * k, rng) == 0.3 * k
+    assert rng.bit_generator.state == before
+
+
+def test_e_float32_velocities_are_read_as_float64():
+    """A driver may report the applied velocity in float32: it is converted to float64 first, so
+    the reading is float64 and equal, bit for bit, to the reading of the same values given as
+    float64 (a blend left in float32 would round it to 7 digits)."""
+    model = EncoderModel(delay_steps=1, delay_fraction=0.3, drift=(0.01, 0.0, -0.02))
+    enc32, enc64 = Encoders(model), Encoders(model)
+    rng = np.random.default_rng(SEED)
+    for k in range(5):
+        u32 = ramp(k + 0.37).astype(np.float32)
+        got, want = enc32.read_velocity(u32, rng), enc64.read_velocity(u32.astype(float), rng)
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, want, err_msg=f"period {k}")
+
+
 # --------------------------------------------------------------------------------------------
 # (f) the filtered features move with the estimate
 # --------------------------------------------------------------------------------------------

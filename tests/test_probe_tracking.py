@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from robot.obstacle_tracking import ObstacleTrack, TrackerParams, advance, hit_points, track_obstacle
+from robot.obstacle_tracking import ObstacleTrack, TrackerParams, advance, echo_groups, hit_points, track_obstacle
 
 from helpers import SEED
 
@@ -239,3 +239,152 @@ def test_tracker_params_accept_their_bounds():
     """join, spread > 0; switch_margin, tau_alpha >= 0; memory_steps an integer >= 0."""
     p = TrackerParams(join=1e-12, spread=1e-12, switch_margin=0.0, tau_alpha=0.0, memory_steps=0)
     assert (p.join, p.spread, p.switch_margin, p.tau_alpha, p.memory_steps) == (1e-12, 1e-12, 0.0, 0.0, 0)
+
+
+# --------------------------------------------------------------------------------------------
+# the survivors of the tracking group's first mutation run (each test names the rule it pins)
+# --------------------------------------------------------------------------------------------
+
+def test_hit_points_lie_on_each_sensors_axis_at_radius_plus_range():
+    """``hit_points``: sensor 2 (45 degrees) at 0.8 m is 1.0 m from the centre, at (sqrt(1/2), sqrt(1/2));
+    sensor 4 (90 degrees) at 0.3 m is at (0, 0.5); sensor 12 (270 degrees) at 1.3 m at (0, -1.5);
+    a sensor without an echo gives nan. Tolerance 1e-15 m: one product of O(1) values (cos(pi/2) is
+    6e-17, not 0)."""
+    pts = hit_points(ring(s2=0.8, s4=0.3, s12=1.3), BEARINGS, RADIUS)
+    h = math.sqrt(0.5)
+    np.testing.assert_allclose(pts[[2, 4, 12]], [[h, h], [0.0, 0.5], [0.0, -1.5]], rtol=0, atol=1e-15)
+    assert np.isnan(np.delete(pts, [2, 4, 12], axis=0)).all()
+
+
+def test_a_ring_seeing_one_obstacle_all_round_is_one_group():
+    """Inside a round enclosure every sonar sees the wall at 1.0 m: neighbouring hit points are
+    2 (1.2) sin(pi/16) = 0.47 m apart <= 0.3 + tan(pi/8) 1.0 = 0.71 m, so all 16 sensors are one
+    obstacle (no break to start from: the whole ring); d_coll is the range, 1.0 m."""
+    ranges = np.full(16, 1.0)
+    (group,) = echo_groups(ranges, BEARINGS, RADIUS, PARAMS.join)
+    assert sorted(group.tolist()) == list(range(16))
+    seen, track = track_obstacle(None, ranges, BEARINGS, RADIUS, PARAMS, DT)
+    assert seen.d_coll == 1.0 and track.points.shape == (16, 2)
+
+
+def test_neighbours_exactly_at_the_join_distance_are_one_obstacle():
+    """Item 1: hit points *within* ``join + r tan(2 pi / count)`` are linked, the bound included.
+    Two sensors of a 16-sensor array aimed along the same axis (bearing 0, so every coordinate is
+    exact in binary), radius 0.25 m, ranges 0.5 and 1.0 m: hit points 0.75 and 1.25 m, 0.5 m apart.
+    With ``join = 0.5 - tan(pi/8)`` the bound is 0.5 m exactly (the subtraction is exact, Sterbenz):
+    one group; with the bound one ulp below 0.5 m: two."""
+    ranges = np.full(16, np.inf)
+    ranges[[0, 1]] = 0.5, 1.0
+    bearings = np.zeros(16)
+    t = math.tan(2 * math.pi / 16)
+    join = 0.5 - t
+    assert join + t * 1.0 == 0.5  # the bound is the gap, exactly
+    assert [g.tolist() for g in echo_groups(ranges, bearings, 0.25, join)] == [[0, 1]]
+    below = math.nextafter(0.5, 0.0) - t
+    assert below + t * 1.0 < 0.5
+    split = echo_groups(ranges, bearings, 0.25, below)
+    assert sorted(g.tolist() for g in split) == [[0], [1]]
+
+
+@pytest.mark.parametrize("ahead, behind", [(0.5, 1.0), (1.0, 0.5)])
+def test_a_new_track_starts_on_the_nearest_obstacle_whichever_sensors_see_it(ahead, behind):
+    """No track yet, two obstacles (sensors 0-1 and 8-9): the track starts on the nearer one, in
+    either order round the ring: d_coll is the shorter range, the points are that group's."""
+    ranges = ring(s0=ahead, s1=ahead, s8=behind, s9=behind)
+    seen, track = track_obstacle(None, ranges, BEARINGS, RADIUS, PARAMS, DT)
+    assert seen.d_coll == min(ahead, behind)
+    nearer = [0, 1] if ahead < behind else [8, 9]
+    np.testing.assert_array_equal(track.points, hit_points(ranges, BEARINGS, RADIUS)[nearer])
+
+
+def test_driving_straight_moves_the_points_back_by_v_dt():
+    """``advance`` with omega = 0 (the limit of the chord: v dt, straight ahead): at 0.5 m/s for
+    0.1 s static points come 0.05 m nearer along x, y unchanged; the tangent is unchanged, the
+    distance bound grows by 0.05 m. Tolerance 1e-15 (m, rad): one subtraction of O(1) values (the
+    tangent's wrap to [-pi, pi) adds and takes away pi: a few ulps)."""
+    track = ObstacleTrack(np.array([[1.0, 0.0], [0.5, -0.5]]), alpha=0.3, d=0.6)
+    moved = advance(track, v=0.5, omega=0.0, dt=DT)
+    np.testing.assert_allclose(moved.points, [[0.95, 0.0], [0.45, -0.5]], rtol=0, atol=1e-15)
+    assert moved.alpha == pytest.approx(0.3, abs=1e-15) and moved.d == pytest.approx(0.65, abs=1e-15)
+
+
+def test_a_silent_obstacle_approached_is_reported_nearer_by_its_moved_points():
+    """Item 2: an obstacle without an echo stands in by its remembered points. Seen by sensor 0 at
+    1.0 m (hit point 1.2 m from the centre), the robot drives 0.02 m towards it (0.2 m/s, 0.1 s),
+    then it gives no echo: its point is 1.18 m from the centre, 0.98 m from the surface, below the
+    bound 1.0 + 0.02: d_coll 0.98 m (not the bound, which only limits how far d may rise)."""
+    _, track = track_obstacle(None, ring(s0=1.0), BEARINGS, RADIUS, PARAMS, DT)
+    seen, track = track_obstacle(advance(track, 0.2, 0.0, DT), ring(), BEARINGS, RADIUS, PARAMS, DT)
+    assert seen.d_coll == pytest.approx(0.98, abs=1e-12) and track.missed == 1
+
+
+def test_the_tracked_obstacle_seen_nearer_is_reported_at_its_new_range():
+    """Item 2, the same obstacle seen again: its echo, 0.1 m nearer than remembered (within join),
+    gives d_coll 0.9 m at once (min(range, bound)), not the remembered 1.0 m."""
+    seen, new = track_obstacle(_tracking_ahead(), ring(s0=0.9, s1=0.9), BEARINGS, RADIUS, PARAMS, DT)
+    assert new.missed == 0 and seen.d_coll == 0.9 and new.d == 0.9
+
+
+def test_another_obstacle_nearer_by_exactly_the_margin_does_not_take_over():
+    """Item 2: another group takes over only if nearer by *more than* switch_margin. Margin 0.25 m
+    (binary-exact), tracked obstacle ahead at 1.0 m: one behind at 0.75 m (1.0 - 0.25 exactly)
+    does not take over (d_coll 1.0, the tracked points kept); one ulp nearer does (d_coll its range)."""
+    params = TrackerParams(switch_margin=0.25)
+    track = _tracking_ahead()
+    seen, new = track_obstacle(track, ring(s0=1.0, s1=1.0, s8=0.75, s9=0.75), BEARINGS, RADIUS, params, DT)
+    assert seen.d_coll == 1.0
+    np.testing.assert_array_equal(new.points, track.points)
+    nearer = math.nextafter(0.75, 0.0)
+    seen, new = track_obstacle(track, ring(s0=1.0, s1=1.0, s8=nearer, s9=nearer), BEARINGS, RADIUS, params, DT)
+    assert seen.d_coll == nearer
+
+
+def test_an_echo_exactly_join_from_the_remembered_points_is_the_same_obstacle():
+    """Item 2: a group whose points lie *within* join of the remembered ones is the same obstacle,
+    the bound included. Radius 0.25 m, join 0.5 m, sensor 0 (bearing 0): remembered at 1.25 m, the
+    echo at 1.5 m is at 1.75 m, exactly 0.5 m away: followed (no miss, new point). One ulp further:
+    another obstacle (not nearer), so the memory stands in (one miss, old point)."""
+    params = TrackerParams(join=0.5)
+    _, track = track_obstacle(None, ring(s0=1.0), BEARINGS, 0.25, params, DT)
+    np.testing.assert_array_equal(track.points, [[1.25, 0.0]])
+    _, new = track_obstacle(track, ring(s0=1.5), BEARINGS, 0.25, params, DT)
+    assert new.missed == 0
+    np.testing.assert_array_equal(new.points, [[1.75, 0.0]])
+    _, new = track_obstacle(track, ring(s0=math.nextafter(1.5, 2.0)), BEARINGS, 0.25, params, DT)
+    assert new.missed == 1
+    np.testing.assert_array_equal(new.points, [[1.25, 0.0]])
+
+
+def test_an_undefined_remembered_point_matches_no_echo_in_either_order():
+    """The association's gap is the least distance between seen and remembered points, and an
+    undefined (nan) remembered point makes it undefined, as numpy's min does: no echo is then the
+    same obstacle, whichever place the nan has among the points (a minimum that skipped a nan only
+    after a number would depend on that order)."""
+    good = _tracking_ahead().points[0]
+    for points in ([good, [np.nan, np.nan]], [[np.nan, np.nan], good]):
+        track = ObstacleTrack(np.array(points), alpha=math.pi / 2, d=1.0)
+        _, new = track_obstacle(track, ring(s0=1.0, s1=1.0), BEARINGS, RADIUS, PARAMS, DT)
+        assert new.missed == 1, points
+        np.testing.assert_array_equal(new.points, track.points)
+
+
+@pytest.mark.parametrize("which", ["ranges", "bearings", "both"])
+def test_float32_readings_are_read_as_float64(which):
+    """A driver may report ranges in float32 (a ROS ``sensor_msgs/Range`` is): they are converted to
+    float64 first, so the result is the one of the same values given as float64, bit for bit (a
+    computation left in float32 moves the fitted tangent by about 1e-8 rad). Two sensors at unequal
+    ranges (a weighted fit), followed over one period."""
+    r64 = ring(s0=1.0, s1=1.075).astype(np.float32).astype(float)
+    b64 = BEARINGS.astype(np.float32).astype(float)
+    r_in = r64.astype(np.float32) if which in ("ranges", "both") else r64
+    b_in = b64.astype(np.float32) if which in ("bearings", "both") else b64
+    want_seen, want_track = track_obstacle(None, r64, b64, RADIUS, PARAMS, DT)
+    got_seen, got_track = track_obstacle(None, r_in, b_in, RADIUS, PARAMS, DT)
+    assert (got_seen.d_coll, got_seen.alpha) == (want_seen.d_coll, want_seen.alpha)
+    assert got_track.points.dtype == np.float64
+    np.testing.assert_array_equal(got_track.points, want_track.points)
+    moved = advance(want_track, 0.1, 0.2, DT)
+    r64 = ring(s0=0.99, s1=1.06).astype(np.float32).astype(float)
+    want_seen, _ = track_obstacle(moved, r64, b64, RADIUS, PARAMS, DT)
+    got_seen, _ = track_obstacle(moved, r64.astype(r_in.dtype), b_in, RADIUS, PARAMS, DT)
+    assert (got_seen.d_coll, got_seen.alpha) == (want_seen.d_coll, want_seen.alpha)
