@@ -169,7 +169,7 @@ def _cfg(**tables):
 
 
 def test_a_missing_topic_is_named(tmp_path):
-    with pytest.raises(configs.LogError, match=r"^topic '/wheels' \(odometry\) is not in the log; its topics: "
+    with pytest.raises(configs.LogError, match=r"^topic '/wheels' \(odometry\) is not in the log \(set topics\.odometry\); its topics: "
                                                r"/joint_states, /odom, /visloss/features$"):
         read_log(_bag(tmp_path / "b"), _cfg(topics={"odometry": "/wheels"}))
 
@@ -181,7 +181,8 @@ def test_stamps_that_go_back_are_named(tmp_path):
 
 
 def test_a_joint_not_found_is_named(tmp_path):
-    with pytest.raises(configs.LogError, match=r"^/joint_states: no joint named 'pan' \(names: tilt\); set \[pan\] joint"):
+    with pytest.raises(configs.LogError, match=r"^no joint named 'pan' in the pan joint states \(names seen: tilt\); "
+                                               r"set pan\.joint"):
         read_log(_bag(tmp_path / "b", joint="tilt"), _cfg())
     assert read_log(_bag(tmp_path / "c", joint="tilt"), _cfg(pan={"joint": "tilt"})).steps == 5
 
@@ -192,8 +193,18 @@ def test_a_changing_number_of_features_is_named(tmp_path):
 
 
 def test_a_period_without_odometry_is_a_gap(tmp_path):
-    rec = read_log(_bag(tmp_path / "b", steps=6, drop_odometry=(3,)), _cfg())
+    """Logged as visloss export does (each message the mean over the period ending at its stamp), a period
+    without its message is a gap; averaged over the period (a lab's twist), one dropped message is bridged
+    by its neighbours unless they are further apart than timing.max_gap_s, and then both periods they
+    bracket are gaps, named."""
+    path = _bag(tmp_path / "b", steps=6, drop_odometry=(3,))
+    rec = read_log(path, _cfg(velocity={"mean": "stamped"}, pan={"rate": "stamped"}))
     assert rec.gaps.tolist() == [False, False, False, True, False, False]
+    assert not read_log(path, _cfg()).gaps.any()
+    rec = read_log(path, _cfg(timing={"max_gap_s": 0.06}))
+    assert rec.gaps.tolist() == [False, False, False, True, True, False]
+    assert rec.notes == ("odometry '/odom': no message from t = 0.100 s to 0.200 s (0.100 s > the 0.060 s limit, "
+                         "timing.max_gap_s)",)
     np.testing.assert_allclose(rec.t, [0.0, 0.05, 0.1, 0.15, 0.2, 0.25], atol=1e-12)  # from the first stamp
     assert rec.s[0, 0] == 10.0 / 500.0 and rec.depth[0].tolist() == [2.0, 2.0]
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import json
 import os
 import re
 import subprocess
@@ -159,10 +160,18 @@ def test_a_cell_that_is_not_a_number_names_its_column_and_row(tmp_path, capsys):
 def test_an_absurd_velocity_names_the_row_its_stamp_and_column(tmp_path, capsys):
     """It was the estimator's message alone ("depth of point 0 (sample 0) ..."), naming no row of the log."""
     log = _csv_log(tmp_path, {5: "1e300"})
+    (tmp_path / "log.csv.visloss.toml").write_text(
+        "[geometry]\nfocal_px = 554.0\n[windows]\nexplicit = [[3, 4], [8, 3]]\nlengths = [4]\n")
     code, err = _cli(capsys, "replay", str(log), "--estimators", "exact", "--no-progress", "--out", str(tmp_path / "r"))
-    line = _one_error_line(err)
-    assert code == 2 and "exact fails at row 5 of the log (t = 0.250000 s)" in line and "omega = 1e+300" in line, line
-    assert not LONG_NUMBER.search(line)
+    # one bad row fails the window it is in, named in that window's status; the replay goes on
+    assert code == 0, err
+    rows = json.loads((tmp_path / "r" / "summary.json").read_text())
+    (bad,) = [r for r in rows if r["window"] == 0]
+    line = bad["status"]
+    assert line.startswith("failed: ") and "exact fails at row 5 of the log (t = 0.250000 s)" in line, line
+    assert "omega = 1e+300" in line and not LONG_NUMBER.search(line)
+    (good,) = [r for r in rows if r["window"] == 1]
+    assert good["status"] == "ok" and good["max_s_error_px"] == 0.0  # at rest: nothing moves
 
 
 # -- 4. visloss's warnings in one line ------------------------------------------------------------------------

@@ -216,11 +216,9 @@ def test_the_sidecar_carries_the_believed_geometry_not_the_true_one(calibrated_e
     assert {k: cfg["geometry"][k] for k in BELIEVED} == pytest.approx(BELIEVED, abs=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="issue #29 probe: with a focal-length calibration error the sidecar pairs "
-                                       "the believed f with the true focal_px, so a replay reads the features at "
-                                       "focal_px / f_believed pixels per unit, not the run's focal_px / f_true: the "
-                                       "estimator is fed s * f_believed / f_true, not what the robot had")
 def test_a_replay_of_a_calibrated_export_reads_the_features_the_robot_had(calibrated_export):
+    """With a focal-length calibration error the sidecar paired the believed f with the true focal_px, so a replay
+    read the features at focal_px / f_believed pixels per unit: the estimator was fed s * f_believed / f_true."""
     sc, run_dir, out, _ = calibrated_export
     rec = read_log(out, configs.load(None, out))
     log = _log(run_dir)

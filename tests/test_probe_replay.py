@@ -127,6 +127,8 @@ def test_a_bag_period_without_the_pan_velocity_is_a_gap(tmp_path):
     _bag(tmp_path / "bag", pan_velocity_at=4)
     cfg = configs.load(None, tmp_path / "bag")
     cfg["geometry"]["focal_px"] = FOCAL_PX
+    # logged as visloss export does: each message carries the mean over the period that ends at its stamp
+    cfg["velocity"]["mean"] = cfg["pan"]["rate"] = "stamped"
     rec = read_log(tmp_path / "bag", cfg)
     np.testing.assert_array_equal(rec.gaps, [False, False, False, False, True, False, False, False])
 

@@ -44,16 +44,34 @@ from pathlib import Path
 DEFAULTS = {
     "topics": {"odometry": "/odom", "joint_states": "/joint_states", "features": "/visloss/features",
                "camera_info": "/camera/camera_info"},
-    "pan": {"joint": "pan"},
+    "pan": {"joint": "pan", "unit": "rad", "reversed": False, "rate": "angle"},
+    "velocity": {"source": "odometry", "mean": "twist"},
+    "features": {"layout": "camera_px"},
     "geometry": {"Dx": 0.1, "Cx": 0.05, "Cy": 0.02, "f": 1.0},
     "depth": {"source": "channel"},
     "windows": {"lengths": [20, 50, 100], "per_length": 4, "seed": 0},
+    "timing": {"max_gap_factor": 4.0, "silent_factor": 3.5},
+    "filter": {"feature_noise_px": 1.0},
 }
+#: How the features' two numbers per point map to eq. (3)'s ``(X, Y)`` (camera X down, Y left; docs/logs.md).
+FEATURE_LAYOUTS = ("camera_px", "camera_normalized", "image_px", "image_centered_px", "image_normalized")
 _FIELDS = {"topics": {"odometry": str, "joint_states": str, "features": str, "camera_info": str},
-           "pan": {"joint": str}, "geometry": {"Dx": float, "Cx": float, "Cy": float, "f": float, "focal_px": float},
+           "pan": {"joint": str, "topic": str, "unit": str, "reversed": bool, "rate": str},
+           "velocity": {"source": str, "mean": str},
+           "wheels": {"left": str, "right": str, "radius": float, "track": float, "topic": str, "rate": str},
+           "features": {"layout": str},
+           "geometry": {"Dx": float, "Cx": float, "Cy": float, "f": float, "focal_px": float, "fy": float,
+                        "cx": float, "cy": float},
            "depth": {"source": str, "value": float},
            "windows": {"lengths": list, "per_length": int, "seed": int, "explicit": list},
+           "timing": {"max_gap_factor": float, "max_gap_s": float, "silent_factor": float},
+           "filter": {"feature_noise_px": float, "velocity_noise_std": list},
            "source": {"run": str, "scenario": str, "estimator": str, "seed": int, "format": str}}
+#: A field that must be one of a few words: its choices.
+_CHOICES = {("pan", "unit"): ("rad", "deg"), ("pan", "rate"): ("angle", "velocity", "stamped"),
+            ("velocity", "source"): ("odometry", "wheels"), ("velocity", "mean"): ("twist", "pose", "stamped"),
+            ("wheels", "rate"): ("angle", "velocity"), ("features", "layout"): FEATURE_LAYOUTS,
+            ("depth", "source"): ("channel", "fixed")}
 
 
 class LogError(ValueError):
@@ -77,20 +95,33 @@ def _check(doc: dict) -> dict:
             if kind is None:
                 raise LogError(f"replay config: [{table}] has no field {key!r}; valid: {', '.join(_FIELDS[table])}")
             ok = isinstance(value, (int, float)) if kind is float else isinstance(value, kind)
-            if isinstance(value, bool) or not ok:
+            if (isinstance(value, bool) and kind is not bool) or not ok:
                 raise LogError(f"replay config: {table}.{key} must be {kind.__name__}, got {value!r}")
+            if (table, key) in _CHOICES and value not in _CHOICES[table, key]:
+                raise LogError(f"replay config: {table}.{key} must be one of {', '.join(map(repr, _CHOICES[table, key]))}, "
+                               f"got {value!r}")
     for table, fields in doc.items():
         for key, value in fields.items():
             if isinstance(value, float) and not math.isfinite(value):
                 raise LogError(f"replay config: {table}.{key} must be finite, got {value!r}")
     geo = doc["geometry"]
-    for key in ("f", "focal_px"):
-        if key in geo and not geo[key] > 0:
-            raise LogError(f"replay config: geometry.{key} must be > 0, got {geo[key]!r}")
+    for table, key in (("geometry", "f"), ("geometry", "focal_px"), ("geometry", "fy"), ("wheels", "radius"),
+                       ("wheels", "track"), ("timing", "max_gap_factor"), ("timing", "max_gap_s"),
+                       ("timing", "silent_factor"), ("filter", "feature_noise_px")):
+        if key in doc.get(table, {}) and not doc[table][key] > 0:
+            raise LogError(f"replay config: {table}.{key} must be > 0, got {doc[table][key]!r}")
+    if doc["velocity"]["source"] == "wheels":
+        wheels = doc.get("wheels", {})
+        missing = [k for k in ("left", "right", "radius", "track") if k not in wheels]
+        if missing:
+            raise LogError(f"replay config: velocity.source = 'wheels' needs wheels.{', wheels.'.join(missing)} (the "
+                           "wheel joints' names, the wheel radius and the track between the wheels, m)")
+    noise = doc["filter"].get("velocity_noise_std")
+    if noise is not None and (len(noise) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                         and x >= 0 for x in noise)):
+        raise LogError(f"replay config: filter.velocity_noise_std must be 3 numbers >= 0 (v, omega, varpi), got {noise!r}")
     if geo["Dx"] == 0:
         raise LogError("replay config: geometry.Dx must be nonzero: J_r is singular (det J_r = Dx)")
-    if doc["depth"]["source"] not in ("channel", "fixed"):
-        raise LogError(f"replay config: depth.source must be 'channel' or 'fixed', got {doc['depth']['source']!r}")
     if doc["depth"]["source"] == "fixed" and not doc["depth"].get("value", 0) > 0:
         raise LogError("replay config: depth.source = 'fixed' needs depth.value, a depth > 0 metres")
     w = doc["windows"]
@@ -129,6 +160,8 @@ def load(path: Path | None, log: Path) -> dict:
 def dumps(doc: dict) -> str:
     """A configuration as TOML (the tables above: strings, numbers, lists of them)."""
     def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
         if isinstance(v, str):
             return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
         if isinstance(v, list):

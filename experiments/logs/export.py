@@ -45,7 +45,13 @@ def _columns(log: RunLog, px: float) -> dict[str, np.ndarray]:
 def _config(sc, log: RunLog, fmt: str, run_dir: Path) -> dict:
     doc = {k: dict(v) for k, v in configs.DEFAULTS.items()}
     g, f = sc.model_geometry()  # what the robot's model believes (calibration errors included)
-    doc["geometry"] = {"Dx": g.Dx, "Cx": g.Cx, "Cy": g.Cy, "f": f, "focal_px": sc.camera.camera.focal_px}
+    cam = sc.camera.camera
+    # focal_px / f must stay the run's pixels per unit (the features are the camera's, in pixels), while f is
+    # the believed one the estimators are given: with an f calibration error the two f differ
+    doc["geometry"] = {"Dx": g.Dx, "Cx": g.Cx, "Cy": g.Cy, "f": f, "focal_px": cam.focal_px * f / cam.f}
+    # each message at t_k carries the encoders' mean over the period that ends there, on the features' clock
+    doc["velocity"] = {**doc["velocity"], "mean": "stamped"}
+    doc["pan"] = {**doc["pan"], "rate": "stamped"}
     if sc.depth == "fixed":
         doc["depth"] = {"source": "fixed", "value": float(sc.depth_guess)}
     doc["source"] = {"run": str(run_dir), "scenario": log.scenario, "estimator": log.estimator, "seed": int(log.seed),
@@ -54,7 +60,7 @@ def _config(sc, log: RunLog, fmt: str, run_dir: Path) -> dict:
 
 
 def _write_bag(out: Path, cols: dict, sc, n: int, fmt: str, joint: str, topics: dict) -> None:
-    ts = messages.typestore()
+    ts = messages.typestore(ros1=fmt == "ros1")
     if fmt == "ros1":
         from rosbags.rosbag1 import Writer
 

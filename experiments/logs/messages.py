@@ -25,15 +25,20 @@ import math
 import numpy as np
 
 
-def typestore():
+def typestore(ros1: bool = False):
+    """The message definitions a bag is written with: ROS 2 Humble's, or ROS 1 Noetic's for a ROS 1 bag (its
+    md5 sums are Noetic's own, so a real ROS 1 tool reads it: ``CameraInfo.K``, ``Header.seq``)."""
     from rosbags.typesys import Stores, get_typestore
 
-    return get_typestore(Stores.ROS2_HUMBLE)
+    return get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
 
 
 def _header(ts, stamp_ns: int, frame: str):
     Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
-    return Header(stamp=Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000)), frame_id=frame)
+    stamp = Time(sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000))
+    if "seq" in Header.__dataclass_fields__:  # ROS 1: the recorder numbers the messages; 0 leaves that to it
+        return Header(seq=0, stamp=stamp, frame_id=frame)
+    return Header(stamp=stamp, frame_id=frame)
 
 
 def odometry(ts, stamp_ns: int, pose, v: float, omega: float):
@@ -82,13 +87,20 @@ def features(ts, stamp_ns: int, s_px: np.ndarray, visible: np.ndarray, depth: np
 
 def camera_info(ts, stamp_ns: int, width: int, height: int, focal_px: float):
     k = np.array([focal_px, 0.0, width / 2, 0.0, focal_px, height / 2, 0.0, 0.0, 1.0])
-    zeros = np.zeros
     T = ts.types
-    return T["sensor_msgs/msg/CameraInfo"](
-        header=_header(ts, stamp_ns, "camera"), height=int(height), width=int(width), distortion_model="plumb_bob",
-        d=zeros(5), k=k, r=np.eye(3).ravel(), p=np.array([focal_px, 0, width / 2, 0, 0, focal_px, height / 2, 0, 0, 0, 1, 0.0]),
-        binning_x=0, binning_y=0, roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
-                                                                                do_rectify=False))
+    cls = T["sensor_msgs/msg/CameraInfo"]
+    matrices = {"d": np.zeros(5), "k": k, "r": np.eye(3).ravel(),
+                "p": np.array([focal_px, 0, width / 2, 0, 0, focal_px, height / 2, 0, 0, 0, 1, 0.0])}
+    upper = "K" in cls.__dataclass_fields__  # ROS 1 Noetic's D, K, R, P; ROS 2's d, k, r, p
+    return cls(header=_header(ts, stamp_ns, "camera"), height=int(height), width=int(width), distortion_model="plumb_bob",
+               **{(key.upper() if upper else key): value for key, value in matrices.items()}, binning_x=0, binning_y=0,
+               roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+
+
+def read_camera_info(msg) -> dict[str, float]:
+    """``fx``, ``fy``, ``cx``, ``cy`` of a ``CameraInfo`` (ROS 2's ``k`` or ROS 1 Noetic's ``K``, row-major 3x3)."""
+    k = np.asarray(msg.k if hasattr(msg, "k") else msg.K, dtype=float)
+    return {"fx": float(k[0]), "fy": float(k[4]), "cx": float(k[2]), "cy": float(k[5])}
 
 
 def stamp_ns(msg) -> int:
@@ -102,8 +114,11 @@ def read_features(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     NaN)."""
     fields = {f.name: f for f in msg.fields}
     n = int(msg.width) * int(msg.height)
-    if "x" not in fields or "y" not in fields:
-        raise ValueError(f"a features message needs fields x and y, got {', '.join(fields)}")
+    a, b = ("u", "v") if "x" not in fields and {"u", "v"} <= set(fields) else ("x", "y")  # raw pixels are often u, v
+    if n == 0:
+        return np.empty(0), np.zeros(0, dtype=bool), np.empty(0)  # an empty cloud: fields may be absent too
+    if a not in fields or b not in fields:
+        raise ValueError(f"a features message needs fields x and y (or u and v), got {', '.join(fields) or 'none'}")
     data = np.asarray(msg.data, dtype=np.uint8).tobytes()
 
     def column(name):
@@ -114,7 +129,7 @@ def read_features(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return np.ndarray((n,), dtype=kind, buffer=data, offset=f.offset, strides=(msg.point_step,)).astype(float)
 
     s = np.empty(2 * n)
-    s[0::2], s[1::2] = column("x"), column("y")
+    s[0::2], s[1::2] = column(a), column(b)
     finite = np.isfinite(s[0::2]) & np.isfinite(s[1::2])
     visible = (column("visible") > 0.5) & finite if "visible" in fields else finite
     depth = column("depth") if "depth" in fields else np.full(n, np.nan)

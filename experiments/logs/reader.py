@@ -1,23 +1,31 @@
 """A recorded log as the measurement sequence a replay needs: features, visibility, velocities, pan angle, periods.
 
 ROS 1 bags, ROS 2 bags (sqlite3 or MCAP) through ``rosbags``' ``AnyReader``, streamed message by
-message (only the per-period arrays are kept), or the CSV/Parquet form. The features messages define
-the periods: at each features stamp ``t_k``, the pan angle is the last joint state at or before it,
-and the velocity over ``(t_(k-1), t_k]`` the last odometry twist (and joint velocity) stamped in that
-interval. A period without an odometry message is a *gap* in the encoder stream: windows across a gap
-are skipped (:attr:`Recording.gaps`). Missing topics, stamps that go back, a pan joint not found and a
-number of features that changes are errors naming them (:class:`experiments.logs.config.LogError`).
+message, or the CSV/Parquet form (``visloss export``'s columns, already one row per period). In a bag
+the features messages define the periods, and every other input is brought onto their clock by
+:mod:`experiments.logs.align`: at each features stamp ``t_k`` the pan angle is interpolated, and the
+velocities of the period ``(t_(k-1), t_k]`` are the means over it (of the odometry twist, or from the
+odometry poses; of a differential drive's wheel angles; of the pan angle or its joint velocity, as
+``[velocity]``, ``[wheels]`` and ``[pan]`` say). A period an input does not cover, or across which it
+logged nothing for longer than ``timing.max_gap_s``, is a *gap* (:attr:`Recording.gaps`, named in
+:attr:`Recording.notes`); a period over which the tracker published nothing (longer than
+``timing.silent_factor`` times the features' median period) is *silent*: a loss without truth. An
+empty features cloud is a frame where no point is seen. Missing topics and joints, stamps that go back
+and a number of features that changes are one-line errors naming them and the config key that fixes
+them (:class:`experiments.logs.config.LogError`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from experiments.logs import messages
+from experiments.logs import align
+from experiments.logs.bag import Streams, read_bag
 from experiments.logs.config import LogError
 from robot._checks import number
 
@@ -26,8 +34,10 @@ from robot._checks import number
 class Recording:
     """Per period ``k`` (``N`` of them): ``t`` (s), ``s`` ``(N, 2n)`` in units of ``f``, ``visible`` ``(N, n)``,
     ``depth`` ``(N, n)`` (m, NaN where unknown), ``qdot`` ``(N, 3)`` the velocity over the period *ending* at
-    ``t_k`` (row 0 unused), ``theta`` ``(N,)``, ``gaps`` ``(N,)`` True where no velocity was logged for the
-    period ending at ``t_k``; ``pixels_per_unit`` turns the features into pixels."""
+    ``t_k`` (row 0 unused), ``theta`` ``(N,)`` the pan angle at ``t_k``, ``gaps`` ``(N,)`` True where an input
+    does not cover the period ending at ``t_k``; ``pixels_per_unit`` turns the features into pixels;
+    ``silent`` ``(N,)`` True where that period is one the tracker published nothing over (a loss without
+    truth); ``notes``: each input gap, named."""
 
     t: np.ndarray
     s: np.ndarray
@@ -37,6 +47,12 @@ class Recording:
     theta: np.ndarray
     gaps: np.ndarray
     pixels_per_unit: float
+    silent: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.silent is None:
+            object.__setattr__(self, "silent", np.zeros(self.t.size, dtype=bool))
 
     @property
     def n(self) -> int:
@@ -98,78 +114,183 @@ def _check_stamps(topic: str, t: np.ndarray) -> None:
         raise LogError(f"{topic}: stamps do not increase at message {i} (t = {t[i]:.9f} s after {t[i - 1]:.9f} s)")
 
 
-def _connections(reader, topics: dict) -> dict:
-    have = {c.topic: c for c in reader.connections}
-    out = {}
-    for key in ("features", "odometry", "joint_states"):
-        if topics[key] not in have:
-            raise LogError(f"topic {topics[key]!r} ({key}) is not in the log; its topics: {', '.join(sorted(have))}")
-        out[key] = have[topics[key]]
-    if topics.get("camera_info") in have:
-        out["camera_info"] = have[topics["camera_info"]]
+def _seconds(rows: list[tuple], origin: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps in seconds from ``origin`` (integer nanoseconds subtracted first: a float64 epoch stamp in ns
+    is only good to 256 ns) and the rows' values, ``(M, d)``."""
+    ns = np.array([r[0] for r in rows], dtype=np.int64)
+    return (ns - origin) * 1e-9, np.array([r[1:] for r in rows], dtype=float).reshape(len(rows), -1)
+
+
+def _joint(st: Streams, name: str, role: str, key: str, origin: int) -> tuple[np.ndarray, np.ndarray]:
+    rows = st.joints.get(name)
+    if not rows:
+        seen = ", ".join(sorted(st.joint_names)) or "none"
+        raise LogError(f"no joint named {name!r} in the {role} joint states (names seen: {seen}); set {key}")
+    return _seconds(rows, origin)
+
+
+def _feature_scale(cfg: dict, camera: dict | None) -> dict[str, float]:
+    """``fx``, ``fy`` (pixels per unit of ``f``, times ``f``), ``cx``, ``cy``: the configuration's, else CameraInfo's."""
+    geo, cam = cfg["geometry"], camera or {}
+    fx = geo.get("focal_px", cam.get("fx"))
+    if fx is None:
+        raise LogError("no camera_info message and no geometry.focal_px: the features' pixel scale is unknown")
+    out = {"fx": float(fx), "fy": float(geo.get("fy", cam.get("fy", fx)))}
+    if cfg["features"]["layout"] == "image_px":
+        for key in ("cx", "cy"):
+            if key not in geo and key not in cam:
+                raise LogError(f"features.layout = 'image_px' needs the principal point: no camera_info message and "
+                               f"no geometry.{key}")
+            out[key] = float(geo.get(key, cam.get(key)))
     return out
 
 
-class _Streams:
-    """What the bag's messages leave, one message at a time (features define the periods)."""
+def feature_coordinates(a: np.ndarray, b: np.ndarray, layout: str, scale: dict, f: float) -> tuple[np.ndarray, np.ndarray]:
+    """eq. (3)'s ``(X, Y)`` (units of ``f``; the camera's X down, Y left) from a features message's two numbers
+    per point ``(a, b)`` in ``layout`` (:data:`experiments.logs.config.FEATURE_LAYOUTS`, docs/logs.md):
 
-    def __init__(self, joint: str):
-        self.joint = joint
-        self.t, self.s, self.vis, self.depth, self.theta = [], [], [], [], []
-        self.odo, self.pan = [], []  # (stamp s, v, omega) and (stamp s, theta, varpi)
-        self.last = {}
-        self.origin = None
-        self.focal_px = None
-
-    def stamp(self, topic: str, msg) -> float:
-        """Seconds from the first stamp seen (integer nanoseconds first: no rounding at epoch scale)."""
-        ns = messages.stamp_ns(msg)
-        if topic in self.last and ns <= self.last[topic]:
-            raise LogError(f"{topic}: stamps do not increase at {ns} ns (after {self.last[topic]} ns)")
-        self.last[topic] = ns
-        self.origin = ns if self.origin is None else self.origin
-        return (ns - self.origin) * 1e-9
-
-    def add(self, key: str, topic: str, msg) -> None:
-        if key == "camera_info":
-            self.focal_px = float(msg.k[0])
-            return
-        t = self.stamp(topic, msg)
-        if key == "odometry":
-            self.odo.append((t, msg.twist.twist.linear.x, msg.twist.twist.angular.z))
-        elif key == "joint_states":
-            if self.joint not in msg.name:
-                raise LogError(f"{topic}: no joint named {self.joint!r} (names: {', '.join(msg.name)}); set [pan] joint")
-            i = list(msg.name).index(self.joint)
-            varpi = float(msg.velocity[i]) if len(msg.velocity) > i else np.nan
-            self.pan.append((t, float(msg.position[i]), varpi))
-        else:
-            s, vis, depth = messages.read_features(msg)
-            if self.vis and vis.size != self.vis[0].size:
-                raise LogError(f"{topic}: {vis.size} features at t = {t:.9f} s, {self.vis[0].size} before: the number "
-                               "of landmark points must not change")
-            self.t.append(t), self.s.append(s), self.vis.append(vis), self.depth.append(depth)
+    - ``camera_px``: ``a = X fy / f`` and ``b = Y fx / f``, pixels from the principal point along X, Y;
+    - ``camera_normalized``: ``a = X / f``, ``b = Y / f``;
+    - ``image_px``: raw pixels ``(u, v)``, ``u`` to the right and ``v`` down from the top-left corner:
+      ``X = f (v - cy) / fy``, ``Y = -f (u - cx) / fx``;
+    - ``image_centered_px``: ``(u - cx, v - cy)``; ``image_normalized``: ``((u - cx) / fx, (v - cy) / fy)``.
+    """
+    fx, fy = scale["fx"], scale["fy"]
+    if layout == "camera_px":
+        return a * f / fy, b * f / fx
+    if layout == "camera_normalized":
+        return a * f, b * f
+    if layout == "image_px":
+        return (b - scale["cy"]) * f / fy, -(a - scale["cx"]) * f / fx
+    if layout == "image_centered_px":
+        return b * f / fy, -a * f / fx
+    return b * f, -a * f  # image_normalized
 
 
-def _align(st: _Streams, px: float) -> Recording:
-    """Sample the encoder streams at the features' stamps (module docstring)."""
-    t = np.array(st.t)
-    odo, pan = np.array(st.odo).reshape(-1, 3), np.array(st.pan).reshape(-1, 3)
-    if not len(pan):
-        raise LogError("the joint states topic has no message before the last features message")
-    q = np.full((t.size, 3), np.nan)
-    theta = np.full(t.size, np.nan)
-    io = np.searchsorted(odo[:, 0], t, side="right") - 1  # last odometry at or before t_k
-    ip = np.searchsorted(pan[:, 0], t, side="right") - 1
-    for k in range(t.size):
-        if ip[k] >= 0:
-            theta[k] = pan[ip[k], 1]
-        if k and io[k] >= 0 and odo[io[k], 0] > t[k - 1]:  # logged inside (t_(k-1), t_k]
-            q[k, :2] = odo[io[k], 1:]
-            q[k, 2] = pan[ip[k], 2] if ip[k] >= 0 and pan[ip[k], 0] > t[k - 1] else np.nan
-    gaps = ~np.isfinite(q).all(axis=1) | ~np.isfinite(theta)
+def _max_gap(cfg: dict, ts: np.ndarray) -> float:
+    timing = cfg["timing"]
+    return float(timing["max_gap_s"]) if "max_gap_s" in timing else timing["max_gap_factor"] * align.median_period(ts)
+
+
+def _gap_notes(name: str, ts: np.ndarray, limit: float, t0: float, t1: float) -> list[str]:
+    """One line per stretch of the features' span over which an input logged nothing for longer than ``limit``."""
+    notes = []
+    for j in np.flatnonzero(np.diff(ts) > limit):
+        if ts[j + 1] > t0 and ts[j] < t1:
+            notes.append(f"{name}: no message from t = {ts[j]:.3f} s to {ts[j + 1]:.3f} s ({ts[j + 1] - ts[j]:.3f} s > "
+                         f"the {limit:.3f} s limit, timing.max_gap_s)")
+    return notes
+
+
+def _align(st: Streams, cfg: dict) -> Recording:
+    """The inputs on the features' clock (:mod:`experiments.logs.align`: angles interpolated, velocities averaged)."""
+    frames = st.features
+    n = next((fr[3].size for fr in frames if fr[3] is not None), None)
+    if n is None:
+        raise LogError(f"topic {cfg['topics']['features']!r} has only empty clouds: no landmark point is ever seen")
+    origin = min([frames[0][0]] + [r[0][0] for r in (st.velocity, *st.joints.values()) if r])
+    t = (np.array([fr[0] for fr in frames], dtype=np.int64) - origin) * 1e-9
+    scale = _feature_scale(cfg, st.camera)
+    f = float(cfg["geometry"]["f"])
+    raw = np.full((t.size, 2 * n), np.nan)
+    visible = np.zeros((t.size, n), dtype=bool)
+    depth = np.full((t.size, n), np.nan)
+    for k, (_, s, vis, d) in enumerate(frames):
+        if s is not None:
+            raw[k], visible[k], depth[k] = s, vis, d
+    s = np.empty_like(raw)
+    s[:, 0::2], s[:, 1::2] = feature_coordinates(raw[:, 0::2], raw[:, 1::2], cfg["features"]["layout"], scale, f)
+    visible &= np.isfinite(s[:, 0::2]) & np.isfinite(s[:, 1::2])
+    theta, varpi, pan_gaps, pan_notes = _pan(st, cfg, t, origin)
+    vw, base_gaps, base_notes = _base_velocity(st, cfg, t, origin)
+    q = np.column_stack([vw, varpi])
+    gaps = pan_gaps | base_gaps | ~np.isfinite(q).all(axis=1) | ~np.isfinite(theta)
     gaps[0] = False
-    return Recording(t, np.array(st.s) / px, np.array(st.vis), np.array(st.depth), q, theta, gaps, px)
+    return Recording(t, s, visible, depth, q, theta, gaps, scale["fx"] / f, silent=silent_periods(t, cfg),
+                     notes=tuple(pan_notes + base_notes))
+
+
+def _pan(st: Streams, cfg: dict, t: np.ndarray, origin: int):
+    """``theta`` at the feature stamps, ``varpi`` over each period, the periods it does not cover, its gaps named."""
+    pan_cfg = cfg["pan"]
+    pan_t, pan = _joint(st, pan_cfg["joint"], "pan", "pan.joint (and pan.topic)", origin)
+    _check_stamps(f"pan joint {pan_cfg['joint']!r}", pan_t)
+    sign = (-1.0 if pan_cfg["reversed"] else 1.0) * (math.pi / 180.0 if pan_cfg["unit"] == "deg" else 1.0)
+    theta = sign * align.interpolate(pan_t, pan[:, 0], t)
+    if pan_cfg["rate"] == "angle":
+        varpi = sign * align.rates(pan_t, pan[:, 0], t)[:, 0]
+    elif pan_cfg["rate"] == "stamped":
+        varpi = sign * align.stamped(pan_t, pan[:, 1], t)[:, 0]
+    else:
+        if not np.isfinite(pan[:, 1]).any():
+            raise LogError(f"the pan joint {pan_cfg['joint']!r} has no velocities; set pan.rate = \"angle\" (its rate "
+                           "from the interpolated angles)")
+        varpi = sign * align.period_means(pan_t, pan[:, 1], t)[:, 0]
+    limit = _max_gap(cfg, pan_t)
+    return (theta, varpi, align.uncovered(pan_t, t, limit),
+            _gap_notes(f"pan joint {pan_cfg['joint']!r}", pan_t, limit, t[0], t[-1]))
+
+
+def _base_velocity(st: Streams, cfg: dict, t: np.ndarray, origin: int):
+    """``(v, omega)`` over each period from the configured source, the periods it does not cover, its gaps named."""
+    if cfg["velocity"]["source"] == "odometry":
+        topic = cfg["topics"]["odometry"]
+        if len(st.velocity) < 2:
+            raise LogError(f"topic {topic!r} has {len(st.velocity)} messages: a replay needs its velocities")
+        vt, vel = _seconds(st.velocity, origin)
+        mean = cfg["velocity"]["mean"]
+        if mean == "pose" and not np.isfinite(vel[:, 4]).all():
+            raise LogError(f"velocity.mean = 'pose' needs nav_msgs/Odometry poses; {topic!r} carries {st.velocity_type} "
+                           "(set velocity.mean = \"twist\")")
+        vw = (pose_means(vt, vel[:, 2:5], t) if mean == "pose" else
+              align.stamped(vt, vel[:, :2], t) if mean == "stamped" else align.period_means(vt, vel[:, :2], t))
+        limit = _max_gap(cfg, vt)
+        return vw, align.uncovered(vt, t, limit), _gap_notes(f"odometry {topic!r}", vt, limit, t[0], t[-1])
+    w = cfg["wheels"]
+    sides = [_joint(st, w[side], "wheel", f"wheels.{side}", origin) for side in ("left", "right")]
+    if w.get("rate", "angle") == "angle":
+        wl, wr = (align.rates(ts, values[:, 0], t)[:, 0] for ts, values in sides)
+    else:
+        if not all(np.isfinite(values[:, 1]).any() for _, values in sides):
+            raise LogError("the wheel joints have no velocities; set wheels.rate = \"angle\" (their rates from the "
+                           "interpolated angles)")
+        wl, wr = (align.period_means(ts, values[:, 1], t)[:, 0] for ts, values in sides)
+    vw = np.column_stack([w["radius"] * (wl + wr) / 2, w["radius"] * (wr - wl) / w["track"]])
+    gaps, notes = np.zeros(t.size, dtype=bool), []
+    for side, (ts, _) in zip(("left", "right"), sides):
+        limit = _max_gap(cfg, ts)
+        gaps |= align.uncovered(ts, t, limit)
+        notes += _gap_notes(f"wheel joint {w[side]!r}", ts, limit, t[0], t[-1])
+    return vw, gaps, notes
+
+
+def pose_means(ts: np.ndarray, pose: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``(v, omega)`` over each period from odometry poses ``(x, y, phi)`` interpolated at its ends: ``omega``
+    the heading's increment over ``dt``, ``v`` the chord over ``dt`` lengthened to the arc of constant
+    curvature through both ends (``(dphi/2) / sin(dphi/2)``); row 0 NaN."""
+    phi = np.unwrap(pose[:, 2])
+    xy = align.interpolate(ts, pose[:, :2], t)
+    heading = align.interpolate(ts, phi, t)
+    out = np.full((t.size, 2), np.nan)
+    dt = np.diff(t)
+    dphi = np.diff(heading)
+    chord = np.hypot(*np.diff(xy, axis=0).T)
+    half = 0.5 * dphi
+    arc = chord * np.where(np.abs(half) > 1e-8, half / np.sin(np.where(half == 0, 1.0, half)), 1.0 + half**2 / 6)
+    forward = np.sign(np.einsum("ij,ij->i", np.diff(xy, axis=0),
+                                np.column_stack([np.cos(heading[:-1] + half), np.sin(heading[:-1] + half)])))
+    out[1:, 0] = forward * arc / dt
+    out[1:, 1] = dphi / dt
+    return out
+
+
+def silent_periods(t: np.ndarray, cfg: dict) -> np.ndarray:
+    """Per period (row 0 False): True where the features' stamps are further apart than ``timing.silent_factor``
+    times their median period: the tracker published nothing, a loss that has no measurement to score against."""
+    out = np.zeros(t.size, dtype=bool)
+    if t.size > 2:
+        out[1:] = np.diff(t) > cfg["timing"]["silent_factor"] * align.median_period(t)
+    return out
 
 
 def read_log(path: Path, cfg: dict, progress: bool = False) -> Recording:
@@ -189,35 +310,9 @@ def read_log(path: Path, cfg: dict, progress: bool = False) -> Recording:
             raise LogError(f"{path}: not a readable {path.suffix[1:].upper()} log ({str(exc).splitlines()[0][:160]})") from None
         if len(df) < 2:
             raise LogError(f"{path}: the log has {len(df)} rows; a replay needs two periods or more")
-        return _from_columns(df, geo["focal_px"] / geo["f"], file_lines=path.suffix == ".csv")
-    from rosbags.highlevel import AnyReader
-
-    try:
-        reader = AnyReader([path], default_typestore=messages.typestore())
-        reader.open()
-    except Exception as exc:  # rosbags' own errors: not a bag, unreadable metadata
-        raise LogError(f"{path}: not a readable ROS 1 or ROS 2 bag ({exc})") from None
-    try:
-        conns = _connections(reader, cfg["topics"])
-        by_id = {c.id: (key, c.topic) for key, c in conns.items()}
-        st = _Streams(cfg["pan"]["joint"])
-        items = reader.messages(connections=list(conns.values()))
-        if progress:
-            from tqdm import tqdm
-
-            items = tqdm(items, desc="reading", unit="msg", leave=False, total=sum(c.msgcount for c in conns.values()))
-        for conn, _, raw in items:
-            key, topic = by_id[conn.id]
-            st.add(key, topic, reader.deserialize(raw, conn.msgtype))
-    except Exception as exc:
-        if not type(exc).__module__.startswith("rosbags"):
-            raise
-        raise LogError(f"{path}: the bag cannot be read to its end ({exc})") from None  # damaged past its header
-    finally:
-        reader.close()
-    if not st.t:
+        rec = _from_columns(df, geo["focal_px"] / geo["f"], file_lines=path.suffix == ".csv")
+        return dataclasses.replace(rec, silent=silent_periods(rec.t, cfg))
+    st = read_bag(path, cfg, progress)
+    if not st.features:
         raise LogError(f"topic {cfg['topics']['features']!r} has no message")
-    focal = geo.get("focal_px", st.focal_px)
-    if focal is None:
-        raise LogError("no camera_info message and no geometry.focal_px: the features' pixel scale is unknown")
-    return _align(st, focal / geo["f"])
+    return _align(st, cfg)

@@ -1,0 +1,103 @@
+"""Inputs recorded on their own clocks, brought onto the features' clock: the rule a replay's score rests on.
+
+A lab's bag holds each sensor at its own rate and phase (odometry at 50 Hz, joint states at 100 Hz,
+features at 25 Hz on an offset, each jittered, some messages dropped). The estimators propagate over a
+period ``(t_(k-1), t_k]`` between two feature stamps with *one* velocity held, eq. (5), and the pan angle
+at the period's start. So each input is resampled, not picked:
+
+- an angle (the pan's ``theta``, a wheel's rotation, the odometry heading) is **interpolated** linearly at
+  the feature stamps, and a rate over the period is its increment divided by ``dt``;
+- a velocity signal (an odometry twist, a joint velocity) is **averaged** over the period: the integral of
+  its piecewise-linear interpolant from ``t_(k-1)`` to ``t_k``, divided by ``dt``.
+
+Both are exact for inputs linear in time between samples and second order otherwise; taking the last
+sample before each frame, as the first replay did, is first order and cost 370x in error on such a bag.
+That rule is right only for a log whose message at a stamp carries the mean over the period ending there
+(``visloss export``'s): :func:`stamped` keeps it for those (``velocity.mean = "stamped"``).
+A period that an input does not cover (it starts before the input's first sample or ends after its last)
+or over which two consecutive samples are further apart than ``max_gap_s`` is a *gap* of that input.
+
+Pure functions on arrays; :mod:`experiments.logs.reader` applies them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def interpolate(ts: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``values`` ``(M,)`` or ``(M, d)`` sampled at increasing ``ts`` ``(M,)``, linearly interpolated at ``t``;
+    NaN outside ``[ts[0], ts[-1]]`` (no extrapolation)."""
+    values = np.asarray(values, dtype=float)
+    cols = values.reshape(values.shape[0], -1)
+    out = np.column_stack([np.interp(t, ts, c, left=np.nan, right=np.nan) for c in cols.T])
+    return out.reshape((np.size(t),) + values.shape[1:])
+
+
+def cumulative(ts: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``int_(ts[0])^t x`` of the piecewise-linear interpolant ``x`` of ``values`` ``(M, d)`` at ``ts``; NaN
+    outside ``[ts[0], ts[-1]]``."""
+    values = np.asarray(values, dtype=float).reshape(len(ts), -1)
+    h = np.diff(ts)
+    at_samples = np.vstack([np.zeros(values.shape[1]), np.cumsum(0.5 * h[:, None] * (values[1:] + values[:-1]), axis=0)])
+    t = np.asarray(t, dtype=float)
+    i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2)
+    tau = (t - ts[i])[:, None]
+    slope = (values[i + 1] - values[i]) / h[i][:, None]
+    out = at_samples[i] + values[i] * tau + 0.5 * slope * tau**2
+    out[(t < ts[0]) | (t > ts[-1])] = np.nan
+    return out
+
+
+def period_means(ts: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The mean of a velocity signal over each period ``(t[k-1], t[k]]``, ``(N, d)``; row 0 is NaN (no period
+    ends there) and so is a period the signal does not cover."""
+    if len(ts) < 2:
+        return np.full((np.size(t), np.asarray(values).reshape(len(ts), -1).shape[1]), np.nan)
+    F = cumulative(ts, values, t)
+    out = np.full_like(F, np.nan)
+    out[1:] = (F[1:] - F[:-1]) / np.diff(t)[:, None]
+    return out
+
+
+def rates(ts: np.ndarray, angles: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The mean rate of each angle over each period: its interpolated increment over ``dt``; row 0 NaN."""
+    a = interpolate(ts, angles, t).reshape(np.size(t), -1)
+    out = np.full_like(a, np.nan)
+    out[1:] = np.diff(a, axis=0) / np.diff(t)[:, None]
+    return out
+
+
+def stamped(ts: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """For logs whose message at a stamp carries the mean over the period that *ends* there (what
+    ``visloss export`` writes, and what some drivers publish): per period ``(t[k-1], t[k]]`` the last sample
+    stamped inside it, NaN where none is; row 0 NaN."""
+    values = np.asarray(values, dtype=float).reshape(len(ts), -1)
+    out = np.full((np.size(t), values.shape[1]), np.nan)
+    i = np.searchsorted(ts, t, side="right") - 1  # the last sample at or before t_k
+    ok = np.zeros(np.size(t), dtype=bool)
+    ok[1:] = (i[1:] >= 0) & (ts[np.maximum(i[1:], 0)] > t[:-1])
+    out[ok] = values[i[ok]]
+    return out
+
+
+def uncovered(ts: np.ndarray, t: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """Per period ``(t[k-1], t[k]]`` (row 0 False): True where the samples at ``ts`` do not reach both ends, or
+    two consecutive samples bracketing any part of it are more than ``max_gap_s`` apart."""
+    out = np.zeros(np.size(t), dtype=bool)
+    if len(ts) < 2:
+        out[1:] = True
+        return out
+    wide = np.concatenate([[0], np.cumsum(np.diff(ts) > max_gap_s)])  # wide[j]: gaps among samples 0..j
+    lo = np.searchsorted(ts, t[:-1], side="right") - 1  # the sample at or before each period's start
+    hi = np.searchsorted(ts, t[1:], side="left")  # the sample at or after its end
+    inside = (lo >= 0) & (hi < len(ts))
+    out[1:] = ~inside
+    ok = np.flatnonzero(inside)
+    out[1 + ok] = wide[hi[ok]] - wide[lo[ok]] > 0
+    return out
+
+
+def median_period(ts: np.ndarray) -> float:
+    """The median spacing of increasing stamps (a stream's nominal period), NaN below two stamps."""
+    return float(np.median(np.diff(ts))) if len(ts) > 1 else float("nan")
