@@ -86,10 +86,14 @@ def create(name: str, cfg: dict, rec: Recording):
     return _estimators.create(name, **options)
 
 
-def _measurement(rec: Recording, k: int, depth) -> Measurement:
+def _measurement(rec: Recording, k: int, depth, with_depth: bool = True) -> Measurement:
+    """Row ``k``'s measurement: the features of the points seen and, ``with_depth``, their depths (the
+    ``channel``'s, or the fixed guess ``depth``)."""
+    s = np.where(np.repeat(rec.visible[k], 2), rec.s[k], 0.0)
+    if not with_depth:
+        return Measurement(s=s, visible=rec.visible[k])
     z = rec.depth[k] if depth is None else np.full(rec.n, float(depth))
-    return Measurement(s=np.where(np.repeat(rec.visible[k], 2), rec.s[k], 0.0), visible=rec.visible[k],
-                       z=np.where(rec.visible[k], z, 1.0))
+    return Measurement(s=s, visible=rec.visible[k], z=np.where(rec.visible[k], z, 1.0))
 
 
 def _step(est, state, rec: Recording, k: int, name: str):
@@ -120,6 +124,9 @@ def run_log(rec: Recording, name: str, cfg: dict, windows: list[tuple[int, int]]
     of ``f``) or why it could not be run."""
     est = create(name, cfg, rec)
     depth = cfg["depth"].get("value") if cfg["depth"]["source"] == "fixed" else None
+    # a filter that learns depth starts from a fixed guess and is not handed it again (as the closed loop's
+    # depth source does): a guess is no measurement; a logged depth channel is one, and every estimator gets it
+    updates_depth = depth is None or not _estimators.declared_properties(name)["learns_depth"]
     starts: dict[int, list[tuple[int, int]]] = {}
     for i, (a, L) in enumerate(windows):
         starts.setdefault(a, []).append((i, L))
@@ -136,7 +143,7 @@ def run_log(rec: Recording, name: str, cfg: dict, windows: list[tuple[int, int]]
             if state is None and full[k]:
                 state = est.reset(_measurement(rec, k, depth))
             elif state is not None and rec.visible[k].any():
-                state = est.update(state, _measurement(rec, k, depth))
+                state = est.update(state, _measurement(rec, k, depth, updates_depth))
         except ValueError as exc:
             state, why = None, str(exc).splitlines()[0]
         for i, L in starts.get(k + 1, ()):
@@ -209,7 +216,7 @@ def replay(rec: Recording, cfg: dict, names: list[str], show: bool = True) -> tu
 #: What a convention mistake looks like, and where to look (docs/logs.md has each convention).
 LIKELY_CAUSES = ("the features' axes or units (features.layout: eq. (3)'s X points down and Y left; pixels or "
                  "normalized; geometry.focal_px), the pan angle's sign or unit (pan.reversed, pan.unit), the "
-                 "velocities' units or the geometry (Dx, Cx, Cy)")
+                 "velocities' units, the geometry (Dx, Cx, Cy) or the depth source ([depth])")
 
 
 def held_error(rec: Recording, a: int, L: int) -> np.ndarray:
