@@ -1,22 +1,45 @@
-"""The replay configuration: a small TOML of topic names, geometry and depth source (``visloss replay --config``).
+"""The replay configuration: a small TOML of topics, conventions, geometry and depth source (``visloss replay --config``).
 
-Every field has the default ``visloss export`` writes, so a user's own bag needs only the fields that differ::
+Every field has a default, so a user's own bag needs only the fields that differ (docs/logs.md has the
+conventions and one example per layout)::
 
     [topics]
-    odometry = "/odom"                     # nav_msgs/msg/Odometry: twist = (v, omega) over the period ending there
-    joint_states = "/joint_states"         # sensor_msgs/msg/JointState: the pan joint's position and velocity
-    features = "/visloss/features"         # sensor_msgs/msg/PointCloud2: fields x, y (pixels), visible, depth (m)
-    camera_info = "/camera/camera_info"    # sensor_msgs/msg/CameraInfo (optional if [geometry] has focal_px)
+    odometry = "/odom"                     # nav_msgs/Odometry, geometry_msgs/TwistStamped or Twist: (v, omega)
+    joint_states = "/joint_states"         # sensor_msgs/JointState holding the pan joint (and the wheels)
+    features = "/visloss/features"         # sensor_msgs/PointCloud2: fields x, y (or u, v), visible, depth (m)
+    camera_info = "/camera/camera_info"    # sensor_msgs/CameraInfo (k or K; optional if [geometry] has focal_px)
 
     [pan]
     joint = "pan"                          # the pan joint's name in the JointState messages
+    # topic = "/pan/joint_states"          # its own topic (default: topics.joint_states)
+    unit = "rad"                           # or "deg"
+    reversed = false                       # true: the joint's angle is -theta
+    rate = "angle"                         # varpi from the interpolated angles; "velocity": the joint's
+                                           # velocities averaged; "stamped": the one stamped in the period
+
+    [velocity]
+    source = "odometry"                    # or "wheels" ([wheels])
+    mean = "twist"                         # the twist averaged over each period; "pose": from the odometry
+                                           # poses; "stamped": the message stamped in the period (export's)
+
+    # [wheels]                             # velocity.source = "wheels": a differential drive
+    # left = "left_wheel"
+    # right = "right_wheel"
+    # radius = 0.1                         # m
+    # track = 0.4                          # m, between the wheels
+    # rate = "angle"                       # or "velocity"; topic defaults to topics.joint_states
+
+    [features]
+    layout = "camera_px"                   # camera_px, camera_normalized, image_px (raw u, v),
+                                           # image_centered_px, image_normalized
 
     [geometry]                             # eq. (1) and eq. (3) as the robot's model has them
     Dx = 0.1
     Cx = 0.05
     Cy = 0.02
     f = 1.0                                # the units of the features in eq. (3)
-    # focal_px = 554.26                    # pixels per unit of f, times f; else CameraInfo's k[0]
+    # focal_px = 554.26                    # fx: pixels per unit of f, times f; else CameraInfo's
+    # fy, cx, cy                           # else CameraInfo's (cx, cy only for image_px)
 
     [depth]
     source = "channel"                     # the features' "depth" channel, or "fixed" (value below, m)
@@ -27,6 +50,15 @@ Every field has the default ``visloss export`` writes, so a user's own bag needs
     per_length = 4                         # ... this many of each, inside stretches where every point was seen
     seed = 0
     # explicit = [[120, 50], [400, 100]]   # or these (start_step, length_steps) instead
+
+    [timing]
+    max_gap_factor = 4.0                   # an input silent longer than this times its median period is a gap
+    # max_gap_s = 0.1                      # or this many seconds, for every input
+    silent_factor = 3.5                    # features further apart than this times their median: a silent tracker
+
+    [filter]                               # the Kalman filters' noise model
+    feature_noise_px = 1.0
+    # velocity_noise_std = [0.01, 0.01, 0.01]   # v (m/s), omega, varpi (rad/s)
 
 CSV and Parquet logs (what ``visloss export --format csv|parquet`` writes) have the columns ``t`` (s),
 ``x``, ``y`` (m), ``phi``, ``theta`` (rad), ``v`` (m/s), ``omega``, ``varpi`` (rad/s, measured over the
