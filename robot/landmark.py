@@ -19,15 +19,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot._checks import require_finite, require_positive
+from robot.fiducial import Marker
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
 from robot.kinematics import move
 
 
 @dataclass(frozen=True)
 class Landmark:
-    """n >= 1 points, array of shape ``(n, 3)``: world ``x``, ``y`` and height."""
+    """n >= 1 points, array of shape ``(n, 3)``: world ``x``, ``y`` and height.
+
+    marker: the fiducial the points are the corners of (:mod:`robot.fiducial`), or ``None`` (discs); with
+    one, the 4 points are its outer corners in ArUco's order, a vertical square of side ``marker.size``.
+    """
 
     points: np.ndarray
+    marker: Marker | None = None
 
     def __post_init__(self) -> None:
         pts = require_finite("points", self.points)
@@ -36,6 +42,8 @@ class Landmark:
         pts = pts.copy()
         pts.flags.writeable = False
         object.__setattr__(self, "points", pts)
+        if self.marker is not None:
+            _check_marker_corners(pts, self.marker)
 
     @property
     def n(self) -> int:
@@ -50,6 +58,28 @@ class Landmark:
         hs = np.linspace(-0.5, 0.5, rows) * height if rows > 1 else np.zeros(1)
         pts = [[center[0] + u * t[0], center[1] + u * t[1], center[2] + h] for h in hs for u in us]
         return cls(np.array(pts))
+
+    @classmethod
+    def of_marker(cls, center, normal_angle: float, marker: Marker) -> "Landmark":
+        """The outer corners of ``marker`` (top-left, top-right, bottom-right, bottom-left, as seen facing it) on
+        a vertical plane through ``center`` facing ``normal_angle``: :meth:`grid`'s 2 x 2 points, reordered."""
+        g = cls.grid(center, marker.size, marker.size, 2, 2, normal_angle).points  # bottom row first, left to right
+        return cls(g[[2, 3, 1, 0]], marker)
+
+
+def _check_marker_corners(pts: np.ndarray, marker: Marker) -> None:
+    """The points of a marker's landmark are its corners: 4 of them, a vertical square of side ``marker.size``."""
+    if pts.shape[0] != 4:
+        raise ValueError(f"a marker's landmark has its 4 corners as points, got {pts.shape[0]} points")
+    tl, tr, br, bl = pts
+    tol = 1e-6 * max(1.0, marker.size)
+    side = float(np.linalg.norm(tr[:2] - tl[:2]))
+    square = (abs(tl[2] - tr[2]) < tol and abs(bl[2] - br[2]) < tol and abs(tl[2] - bl[2] - marker.size) < tol
+              and np.allclose(tl[:2], bl[:2], atol=tol) and np.allclose(tr[:2], br[:2], atol=tol)
+              and abs(side - marker.size) < tol)
+    if not square:
+        raise ValueError(f"a marker's points must be its corners (top-left, top-right, bottom-right, bottom-left), "
+                         f"a vertical square of side size = {marker.size:g} m, got {pts.round(4).tolist()}")
 
 
 def camera_frame(pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY):

@@ -273,7 +273,7 @@ def test_start_goal_need_exactly_pose_and_pan(table):
 
 def test_landmark_fields():
     refused(r"^\[landmark\] has no field 'colour'; valid fields: points, center, width, height, rows, cols, "
-            r"normal_angle$", **{"landmark.colour": "red"})
+            r"normal_angle, marker.dictionary, marker.id$", **{"landmark.colour": "red"})
     refused(r"^\[landmark\] is missing rows$", **{"landmark.rows": _MISSING})
     refused(r"^\[landmark\] is missing center, width, height, rows, cols, normal_angle$", landmark={})
     refused(r"^\[landmark\] is missing", landmark=_MISSING)

@@ -11,7 +11,8 @@ depths come from while the landmark is seen, hence at the start of a loss:
 ``depth_guess`` and learns the depth from the features while the robot
 moves, see :mod:`experiments.sim.depth`), ``depth_guess`` (m, > 0; required by
 ``"fixed"`` and ``"ekf"``), and the tables ``[robot]``,
-``[camera]``, ``[landmark]``, ``[start]``, ``[goal]``, ``[sonar]``,
+``[camera]``, ``[landmark]`` (with ``[landmark.marker]``, an ArUco marker whose corners are the
+landmark's 4 points), ``[start]``, ``[goal]``, ``[sonar]``,
 ``[encoders]``, ``[control]``, ``[calibration]`` (errors of the model the
 controller and estimator use: ``Dx``, ``Cx``, ``Cy``, ``f`` offsets),
 ``measurement`` (``"geometric"``: exact projections with optional Gaussian
@@ -44,6 +45,7 @@ from control.controller import ControlParams
 from control.risk import Envelopes
 from robot._checks import number
 from robot.camera import PinholeCamera
+from robot.fiducial import Marker
 from robot.sim.encoders import EncoderModel
 from robot.geometry import RobotGeometry
 from robot.landmark import Landmark, camera_coordinates, project
@@ -267,11 +269,17 @@ def _camera(data: dict, max_steps: int) -> CameraSensor:
 
 
 _GRID = {"center": None, "width": float, "height": float, "rows": int, "cols": int, "normal_angle": float}
+_MARKER = {"dictionary": str, "id": int}
 
 
 def _landmark(data: dict) -> Landmark:
-    """``[landmark]``: explicit ``points``, or a ``rows`` x ``cols`` grid (both >= 1)."""
+    """``[landmark]``: explicit ``points``, or a ``rows`` x ``cols`` grid (both >= 1); with ``[landmark.marker]``
+    the 2 x 2 grid is an ArUco marker's corners (:func:`_marker`)."""
     lm = _table("landmark", data.get("landmark", {}))
+    marker = lm.pop("marker", None)
+    if marker is not None and "points" in lm:
+        raise ScenarioError("[landmark.marker] needs the grid form of [landmark] (center, width = height, rows = cols "
+                            "= 2, normal_angle), not points")
     if "points" in lm:
         pts = lm.pop("points")
         if lm:
@@ -281,7 +289,8 @@ def _landmark(data: dict) -> Landmark:
         return Landmark(np.array([_vector(f"landmark.points[{i}]", p, 3) for i, p in enumerate(pts)]))
     for key in lm:
         if key not in _GRID:
-            raise ScenarioError(f"[landmark] has no field {key!r}; valid fields: points, {', '.join(_GRID)}")
+            raise ScenarioError(f"[landmark] has no field {key!r}; valid fields: points, {', '.join(_GRID)}, "
+                                f"{', '.join('marker.' + k for k in _MARKER)}")
     missing = [k for k in _GRID if k not in lm]
     if missing:
         raise ScenarioError(f"[landmark] is missing {', '.join(missing)}")
@@ -290,7 +299,30 @@ def _landmark(data: dict) -> Landmark:
     for key in ("rows", "cols"):
         if values[key] < 1:
             raise ScenarioError(f"landmark.{key} must be >= 1, got {number(values[key])}")
-    return Landmark.grid(_vector("landmark.center", lm["center"], 3), *values.values())
+    center = _vector("landmark.center", lm["center"], 3)
+    if marker is not None:
+        return _marker(marker, values, center)
+    return Landmark.grid(center, *values.values())
+
+
+def _marker(table, grid: dict, center: np.ndarray) -> Landmark:
+    """``[landmark.marker]``: ``dictionary`` and ``id`` of an ArUco marker whose black square is the grid's 2 x 2
+    points (side ``width`` = ``height``), in ArUco's corner order (:meth:`robot.landmark.Landmark.of_marker`)."""
+    m = _table("landmark.marker", table)
+    for key in m:
+        if key not in _MARKER:
+            raise ScenarioError(f"[landmark.marker] has no field {key!r}; valid fields: {', '.join(_MARKER)}")
+    kwargs = {k: _coerce(f"landmark.marker.{k}", v, _MARKER[k]) for k, v in m.items()}
+    if (grid["rows"], grid["cols"]) != (2, 2):
+        raise ScenarioError(f"[landmark.marker]: the landmark is the marker's 4 corners, so landmark.rows and "
+                            f"landmark.cols must be 2, got rows = {grid['rows']}, cols = {grid['cols']}")
+    if not grid["width"] > 0 or grid["width"] != grid["height"]:
+        raise ScenarioError(f"[landmark.marker]: landmark.width and landmark.height are the marker's side, one number "
+                            f"> 0 m, got width = {number(grid['width'])}, height = {number(grid['height'])}")
+    try:
+        return Landmark.of_marker(center, grid["normal_angle"], Marker(**kwargs, size=grid["width"]))
+    except ValueError as exc:
+        raise ScenarioError(f"[landmark.marker]: {exc}") from None
 
 
 def _poses(data: dict) -> dict[str, tuple[np.ndarray, float]]:

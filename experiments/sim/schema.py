@@ -88,6 +88,8 @@ DOCS: dict[tuple[str, str], tuple[str, str, str]] = {
     ("landmark", "rows"): ("", ">= 1", "rows of the grid"),
     ("landmark", "cols"): ("", ">= 1", "columns of the grid"),
     ("landmark", "normal_angle"): ("rad", "", "direction the grid faces, in the floor plane"),
+    ("landmark", "marker.dictionary"): ("", "an OpenCV DICT_* name", "[landmark.marker]: the landmark is an ArUco marker of this dictionary, its black square the 2 x 2 grid (width = height: its side), its corners the points (top-left, top-right, bottom-right, bottom-left); needs OpenCV to render"),
+    ("landmark", "marker.id"): ("", "[0, the dictionary's size)", "[landmark.marker]: the marker's id in its dictionary"),
     ("start", "pose"): ("m, m, rad", "[x, y, heading]", "the robot's start; every landmark point seen, inside the image, unoccluded"),
     ("start", "pan"): ("rad", "", "the pan angle at the start"),
     ("goal", "pose"): ("m, m, rad", "[x, y, heading]", "the pose whose view is s*; its view must lie inside the image"),
@@ -156,6 +158,8 @@ _OTHERS = [
     *[("landmark", k, t, REQUIRED + " (or points)") for k, t in (("center", "[x, y, z]"), ("width", "float"),
                                                                   ("height", "float"), ("rows", "int"), ("cols", "int"),
                                                                   ("normal_angle", "float"))],
+    ("landmark", "marker.dictionary", "string", "DICT_4X4_50 (in [landmark.marker])"),
+    ("landmark", "marker.id", "int", "0 (in [landmark.marker])"),
     *[(t, k, ty, REQUIRED) for t in ("start", "goal") for k, ty in (("pose", "[x, y, heading]"), ("pan", "float"))],
 ]
 #: dataclass fields the file names otherwise (or not at all)

@@ -41,6 +41,10 @@ features ``s`` (units of ``f``), which points are seen whole, and ``d_occ``.
    the landmark but beside it in the image counts too, which the geometric
    sensor (occluders nearer than the landmark only) would not count.
 
+A landmark that is a fiducial marker (:mod:`robot.fiducial`) is measured by :func:`extract_marker`
+instead: OpenCV's ArUco detector gives its 4 corners (all seen, or none), their depths from the
+marker's size, and ``d_occ`` as in step 5 over the rows of the corners.
+
 :func:`observe_image` is the image-based twin of
 :meth:`robot.sim.vision.CameraSensor.observe`.
 """
@@ -56,6 +60,7 @@ from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 
 from robot.camera import PinholeCamera
+from robot.fiducial import Marker, corner_depths, detect_corners, grey
 from robot.geometry import RobotGeometry
 from robot.landmark import Landmark
 from robot.sim.render import LandmarkLayout, RenderStyle, layout_of, render
@@ -94,6 +99,7 @@ class ImageMeasurement:
     pixels: ``(n, 2)`` centroid ``(col, row)`` of each associated disc, whole or not (``nan`` if none).
     partial: ``(n,)`` a disc was associated with the point but is cut (border, occluder, shape).
     band_borders: the occluder borders in the rows of the visible discs, those ``d_occ`` uses.
+    depth: ``(n,)`` depths (m) measured in the image (a marker's, from its size), else ``None``.
     """
 
     s: np.ndarray
@@ -104,6 +110,7 @@ class ImageMeasurement:
     pixels: np.ndarray
     partial: np.ndarray
     band_borders: tuple[tuple[float, float], ...] = ()
+    depth: np.ndarray | None = None
 
 
 _LUTS: dict[tuple, np.ndarray] = {}
@@ -373,10 +380,37 @@ def extract(image: np.ndarray, n_points: int, camera: PinholeCamera, layout: Lan
     return ImageMeasurement(s, visible, d_occ, occluder_borders, True, pixels, partial, band)
 
 
+def extract_marker(image: np.ndarray, marker: Marker, camera: PinholeCamera, style: RenderStyle = RenderStyle(),
+                   row_step: int = 4) -> ImageMeasurement:
+    """:func:`extract` for a landmark that is a fiducial marker: its 4 corners, seen together or not at all.
+
+    The detector's pixels are OpenCV's (pixel ``j`` centred on ``j``), this module's are centred on
+    ``j + 1/2``: the corners move by half a pixel, and the principal point is ``(W/2, H/2)`` here. The depths
+    are the corners' from the marker's size (:func:`robot.fiducial.corner_depths`).
+    """
+    image = np.asarray(image)
+    H, W = camera.height, camera.width
+    if image.shape != (H, W, 3) or image.dtype != np.uint8:
+        raise ValueError(f"image must be a ({H}, {W}, 3) uint8 array, got shape {image.shape} and dtype {image.dtype}")
+    S = max(int(row_step), 1)
+    occ_sub, _ = _coarse_segmentation(image, class_lut(style), S)
+    borders = tuple(_runs(occ_sub.any(axis=0)))
+    corners = detect_corners(grey(image), marker)
+    s, pixels, visible, partial = _nothing_seen(4)
+    if corners is None:
+        return ImageMeasurement(s, visible, 0.0, borders, False, pixels, partial)
+    pixels, visible = corners + 0.5, np.ones(4, dtype=bool)
+    s = camera.from_pixels(pixels[None])[0]
+    depth = corner_depths(pixels, marker.size, camera.focal_px, camera.focal_px, 0.5 * W, 0.5 * H)
+    d_occ, band = _d_occ(pixels, visible, 0.0, occ_sub, S, bool(borders))
+    return ImageMeasurement(s, visible, d_occ, borders, True, pixels, partial, band, depth)
+
+
 def observe_image(sensor: CameraSensor, world: World, landmark: Landmark, pose, theta: float, geometry: RobotGeometry,
                   step: int, rng: np.random.Generator | None = None, hidden: bool = False,
                   style: RenderStyle = RenderStyle(), expected=None, return_image: bool = False):
-    """:meth:`robot.sim.vision.CameraSensor.observe` through a rendered image and :func:`extract`.
+    """:meth:`robot.sim.vision.CameraSensor.observe` through a rendered image and :func:`extract` (or
+    :func:`extract_marker`, for a marker).
 
     ``s_true``/``z_true`` are the geometric truth; ``s``, ``visible`` and
     ``d_occ`` come from the image (``s`` is ``nan`` for points not visible).
@@ -396,6 +430,9 @@ def observe_image(sensor: CameraSensor, world: World, landmark: Landmark, pose, 
         return (obs, None, None) if return_image else obs
     layout = layout_of(landmark)
     image = render(world, landmark, pose, theta, geometry, sensor.camera, style, layout)
-    meas = extract(image, n, sensor.camera, layout, style, geo.s_true if expected is None else expected)
+    if landmark.marker is not None:
+        meas = extract_marker(image, landmark.marker, sensor.camera, style)
+    else:
+        meas = extract(image, n, sensor.camera, layout, style, geo.s_true if expected is None else expected)
     obs = Observation(geo.s_true, geo.z_true, meas.s, meas.visible, meas.d_occ, geo.failure)
     return (obs, image, meas) if return_image else obs

@@ -22,6 +22,13 @@ underneath), which is what lets the image processing find sub-pixel
 centroids. A disc pixel is hidden where an obstacle nearer than the point
 covers it.
 
+A landmark with a fiducial marker (:mod:`robot.fiducial`) is drawn instead as the marker's black
+and white cells on its target, whose white margin is the marker's quiet zone: over the marker's
+image footprint, every pixel showing the target is cast back onto the marker's plane (its ray met
+with the plane, inverse mapping) and takes the colour of the cell it lands in, at the cells' black length down each
+of ``supersample`` sub-columns of a pixel (anti-aliased, so a detector finds sub-pixel corners). No disc is
+drawn then.
+
 Pixel conventions are those of :class:`robot.camera.PinholeCamera`: pixel
 ``(row i, column j)`` covers ``[j, j + 1) x [i, i + 1)`` of the continuous
 coordinates of :meth:`~robot.camera.PinholeCamera.to_pixels`; its centre is
@@ -45,17 +52,18 @@ BACKGROUND, TARGET, OCCLUDER = 0, 1, 2
 
 @dataclass(frozen=True)
 class RenderStyle:
-    """Colours (RGB uint8), the discs' physical radius and the target's margin (metres)."""
+    """Colours (RGB uint8; ``marker``: a fiducial's black cells), the discs' physical radius and the target's margin (metres)."""
 
     background: tuple[int, int, int] = (118, 140, 118)
     target: tuple[int, int, int] = (240, 240, 232)
     point: tuple[int, int, int] = (200, 24, 24)
     occluder: tuple[int, int, int] = (40, 56, 150)
+    marker: tuple[int, int, int] = (16, 16, 16)
     point_radius: float = 0.025
     target_margin: float = 0.08
 
     def __post_init__(self) -> None:
-        for name in ("background", "target", "point", "occluder"):
+        for name in ("background", "target", "point", "occluder", "marker"):
             c = tuple(int(v) for v in getattr(self, name))
             if len(c) != 3 or not all(0 <= v <= 255 for v in c):
                 raise ValueError(f"{name} must be an RGB triple of 0..255, got {name} = {getattr(self, name)!r}")
@@ -319,9 +327,68 @@ def render_with_labels(world: World, landmark: Landmark, pose, theta, geometry: 
     with np.errstate(divide="ignore", invalid="ignore"):
         centres = np.stack([0.5 * W - camera.focal_px * cam[:, 1] / z, 0.5 * H + camera.focal_px * cam[:, 0] / z], axis=-1)
         radii = camera.focal_px * style.point_radius / z
+    if landmark.marker is not None:
+        draw_marker(rgba, labels, landmark, frame, geometry.camera_height, camera, style, centres[z > 0])
+        return rgba.reshape(H, W, 4)[..., :3], labels
     flat, alpha = disc_alpha(cols, centres, z, radii, W, H)
     draw_discs(rgba, flat, alpha, style.point)
     return rgba.reshape(H, W, 4)[..., :3], labels
+
+
+def marker_coverage(landmark: Landmark, frame, camera_height: float, camera: PinholeCamera, rows: np.ndarray,
+                    cols: np.ndarray, supersample: int = 8) -> np.ndarray:
+    """Fraction of each pixel ``(len(rows), len(cols))`` that shows the marker's black cells (if the target is seen there).
+
+    Inverse mapping: the ray of each of ``supersample`` sub-columns ``col + a`` of a pixel meets the marker's
+    vertical plane at depth ``t`` (horizontally ``c + t h(col + a)``), at ``u`` cells from the top-left corner
+    along the top edge; down that vertical line the pixel's rows ``[row, row + 1)`` span the heights
+    ``camera_height - t (row - H/2) / focal_px``, and the black length of that cell column between them is
+    exact (its running sum of black cells). Exact vertically, ``supersample`` samples across.
+    """
+    from robot.fiducial import marker_cells
+
+    black = marker_cells(landmark.marker).astype(float)
+    N, size = black.shape[0], landmark.marker.size
+    cum = np.vstack([np.zeros((1, N)), np.cumsum(black, axis=0)])  # (N + 1, N): black cells above each row edge
+    centre, z_c, y_c = frame
+    tl, tr = landmark.points[0], landmark.points[1]
+    e_u = (tr[:2] - tl[:2]) / size  # along the top edge, left to right as seen facing the marker
+    nrm = np.array([-e_u[1], e_u[0]])
+    x = cols[:, None] + (np.arange(supersample) + 0.5)[None, :] / supersample  # (w, S) sub-column centres
+    h = z_c[None, None, :] + ((0.5 * camera.width - x) / camera.focal_px)[..., None] * y_c[None, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = ((tl[:2] - centre[:2]) @ nrm) / (h @ nrm)  # (w, S) depth of the plane along each sub-column's ray
+        u = (centre[:2] + t[..., None] * h - tl[:2]) @ e_u * (N / size)
+    cj = np.floor(u)
+    ok = np.isfinite(t) & (t > 0) & (cj >= 0) & (cj < N)
+    cj = np.where(ok, cj, 0).astype(np.intp)
+    t = np.where(ok, t, 1.0)
+    edges = np.arange(rows[0], rows[-1] + 2, dtype=float)  # the pixels' row edges
+    down = np.clip((tl[2] - camera_height + ((edges - 0.5 * camera.height) / camera.focal_px)[:, None, None] * t)
+                   * (N / size), 0.0, N)  # (h + 1, w, S) cells below the top edge
+    ci = np.minimum(down.astype(np.intp), N - 1)
+    run = cum[ci, cj[None]] + (down - ci) * black[ci, cj[None]]  # black length from the top edge down to each edge
+    span = (t / camera.focal_px) * (N / size)  # cells one pixel row spans
+    return np.where(ok[None], (run[1:] - run[:-1]) / span[None], 0.0).mean(axis=2)
+
+
+def draw_marker(rgba: np.ndarray, labels: np.ndarray, landmark: Landmark, frame, camera_height: float,
+                camera: PinholeCamera, style: RenderStyle, corners_px: np.ndarray, supersample: int = 8) -> None:
+    """Paint the marker's black cells over the target pixels of its footprint in ``rgba`` ``(H W, 4)``, in place."""
+    W, H = camera.width, camera.height
+    if corners_px.shape[0] < 4:  # a corner at or behind the camera: the marker is not drawn
+        return
+    c0, c1 = max(int(np.floor(corners_px[:, 0].min())), 0), min(int(np.ceil(corners_px[:, 0].max())) + 1, W)
+    r0, r1 = max(int(np.floor(corners_px[:, 1].min())), 0), min(int(np.ceil(corners_px[:, 1].max())) + 1, H)
+    if c1 <= c0 or r1 <= r0:
+        return
+    seen = labels[r0:r1, c0:c1] == TARGET
+    if not seen.any():
+        return
+    a = marker_coverage(landmark, frame, camera_height, camera, np.arange(r0, r1), np.arange(c0, c1), supersample)
+    a = np.where(seen, a, 0.0).astype(np.float32)
+    idx = (np.arange(r0, r1)[:, None] * W + np.arange(c0, c1)[None, :])[a > 0]
+    draw_discs(rgba, idx, a[a > 0], style.marker)
 
 
 _PALETTES: dict[tuple, np.ndarray] = {}
