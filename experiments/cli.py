@@ -170,6 +170,7 @@ def _logs(sub) -> None:
                    help="the bag (a folder for ROS 2), .bag, .csv or .parquet file to write (never overwritten)")
     p.add_argument("--format", choices=["ros2", "mcap", "ros1", "csv", "parquet"], default="ros2",
                    help="ros2 (sqlite3 storage), mcap (ROS 2, MCAP storage), ros1, csv or parquet (default ros2)")
+    p.add_argument("--images", action="store_true", help="the camera's frames too (PNG CompressedImage; a marker's run)")
 
     p = sub.add_parser("replay", help="every estimator on a recorded log, through masking windows where it saw the image")
     p.add_argument("log", metavar="LOG", help="a ROS 1 or ROS 2 bag (sqlite3 or MCAP), or a .csv/.parquet log")

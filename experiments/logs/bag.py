@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from experiments.logs import messages
+from experiments.logs import images, messages
 from experiments.logs.config import LogError
 
 
@@ -21,7 +21,8 @@ def _inputs(cfg: dict) -> dict[str, str]:
     """The topics a replay reads, by role: the features, the velocity source, the pan (and the camera)."""
     topics = cfg["topics"]
     source = cfg["velocity"]["source"]
-    out = {"features": topics["features"], "pan": cfg["pan"].get("topic", topics["joint_states"])}
+    role = "image" if cfg["features"].get("source") == "image" else "features"  # images: the marker's corners
+    out = {role: topics[role], "pan": cfg["pan"].get("topic", topics["joint_states"])}
     if source == "odometry":
         out["odometry"] = topics["odometry"]
     else:
@@ -30,10 +31,10 @@ def _inputs(cfg: dict) -> dict[str, str]:
 
 
 #: The config key that names each role's topic (for the message that says how to fix a missing one).
-_TOPIC_KEYS = {"features": "topics.features", "odometry": "topics.odometry", "pan": "pan.topic or topics.joint_states",
+_TOPIC_KEYS = {"features": "topics.features", "image": "topics.image", "odometry": "topics.odometry", "pan": "pan.topic or topics.joint_states",
                "wheels": "wheels.topic or topics.joint_states"}
 #: The message types each role accepts.
-_TYPES = {"features": ("sensor_msgs/msg/PointCloud2",), "pan": ("sensor_msgs/msg/JointState",),
+_TYPES = {"features": ("sensor_msgs/msg/PointCloud2",), "image": images.IMAGE_TYPES, "pan": ("sensor_msgs/msg/JointState",),
           "wheels": ("sensor_msgs/msg/JointState",),
           "odometry": ("nav_msgs/msg/Odometry", "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist")}
 
@@ -76,6 +77,8 @@ class Streams:
         self.camera: dict[str, float] | None = None
         self.last: dict[str, int] = {}
         self.velocity_type = None
+        self.marker = images.marker_of(cfg) if cfg["features"].get("source") == "image" else None
+        self.frames: list[tuple] = []  # (ns, corners (4, 2) or None) of each image, made features by read_bag
 
     def stamp(self, topic: str, msg, record_ns: int) -> int:
         """The message's header stamp (integer ns), or its record time where it has no header (a ``Twist``)."""
@@ -102,6 +105,9 @@ class Streams:
             else:
                 tw = msg.twist if hasattr(msg, "twist") else msg
                 self.velocity.append((ns, tw.linear.x, tw.angular.z, math.nan, math.nan, math.nan))
+        elif role == "image":
+            self._increasing(topic, ns)
+            self.frames.append((ns, images.detect(msg, topic, self.marker)))
         elif role in ("pan", "wheels"):
             names = list(msg.name)
             self.joint_names.update(names)
@@ -155,4 +161,6 @@ def read_bag(path: Path, cfg: dict, progress: bool = False) -> Streams:
         raise LogError(f"{path}: the bag cannot be read to its end ({exc})") from None  # damaged past its header
     finally:
         reader.close()
+    if st.marker is not None and st.frames:  # the intrinsics are CameraInfo's, wherever it came in the bag
+        st.features = images.features(st.frames, cfg, st.camera)
     return st

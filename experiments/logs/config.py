@@ -8,6 +8,7 @@ conventions and one example per layout)::
     joint_states = "/joint_states"         # sensor_msgs/JointState holding the pan joint (and the wheels)
     features = "/visloss/features"         # sensor_msgs/PointCloud2: fields x, y (or u, v), visible, depth (m)
     camera_info = "/camera/camera_info"    # sensor_msgs/CameraInfo (k or K; optional if [geometry] has focal_px)
+    image = "/camera/image_raw/compressed" # sensor_msgs/CompressedImage or Image: read if features.source = "image"
 
     [pan]
     joint = "pan"                          # the pan joint's name in the JointState messages
@@ -30,8 +31,15 @@ conventions and one example per layout)::
     # rate = "angle"                       # or "velocity"; topic defaults to topics.joint_states
 
     [features]
+    source = "cloud"                       # the PointCloud2 of topics.features, or "image": the corners of the
+                                           # [marker] found in the frames of topics.image (features not read)
     layout = "camera_px"                   # camera_px, camera_normalized, image_px (raw u, v),
-                                           # image_centered_px, image_normalized
+                                           # image_centered_px, image_normalized (a cloud's; images: camera_px)
+
+    # [marker]                             # features.source = "image": an ArUco marker (docs/logs.md)
+    # dictionary = "DICT_4X4_50"           # OpenCV's name of its dictionary
+    # id = 0                               # its id there
+    # size_m = 0.3                         # the side of its black square (m): the corners' depths
 
     [geometry]                             # eq. (1) and eq. (3) as the robot's model has them
     Dx = 0.1
@@ -75,10 +83,10 @@ from pathlib import Path
 
 DEFAULTS = {
     "topics": {"odometry": "/odom", "joint_states": "/joint_states", "features": "/visloss/features",
-               "camera_info": "/camera/camera_info"},
+               "camera_info": "/camera/camera_info", "image": "/camera/image_raw/compressed"},
     "pan": {"joint": "pan", "unit": "rad", "reversed": False, "rate": "angle"},
     "velocity": {"source": "odometry", "mean": "twist"},
-    "features": {"layout": "camera_px"},
+    "features": {"source": "cloud", "layout": "camera_px"},
     "geometry": {"Dx": 0.1, "Cx": 0.05, "Cy": 0.02, "f": 1.0},
     "depth": {"source": "channel"},
     "windows": {"lengths": [20, 50, 100], "per_length": 4, "seed": 0},
@@ -87,11 +95,12 @@ DEFAULTS = {
 }
 #: How the features' two numbers per point map to eq. (3)'s ``(X, Y)`` (camera X down, Y left; docs/logs.md).
 FEATURE_LAYOUTS = ("camera_px", "camera_normalized", "image_px", "image_centered_px", "image_normalized")
-_FIELDS = {"topics": {"odometry": str, "joint_states": str, "features": str, "camera_info": str},
+_FIELDS = {"topics": {"odometry": str, "joint_states": str, "features": str, "camera_info": str, "image": str},
            "pan": {"joint": str, "topic": str, "unit": str, "reversed": bool, "rate": str},
            "velocity": {"source": str, "mean": str},
            "wheels": {"left": str, "right": str, "radius": float, "track": float, "topic": str, "rate": str},
-           "features": {"layout": str},
+           "features": {"source": str, "layout": str},
+           "marker": {"dictionary": str, "id": int, "size_m": float},
            "geometry": {"Dx": float, "Cx": float, "Cy": float, "f": float, "focal_px": float, "fy": float,
                         "cx": float, "cy": float},
            "depth": {"source": str, "value": float},
@@ -103,6 +112,7 @@ _FIELDS = {"topics": {"odometry": str, "joint_states": str, "features": str, "ca
 _CHOICES = {("pan", "unit"): ("rad", "deg"), ("pan", "rate"): ("angle", "velocity", "stamped"),
             ("velocity", "source"): ("odometry", "wheels"), ("velocity", "mean"): ("twist", "pose", "stamped"),
             ("wheels", "rate"): ("angle", "velocity"), ("features", "layout"): FEATURE_LAYOUTS,
+            ("features", "source"): ("cloud", "image"),
             ("depth", "source"): ("channel", "fixed")}
 
 
@@ -152,6 +162,8 @@ def _check(doc: dict) -> dict:
     if noise is not None and (len(noise) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
                                                          and x >= 0 for x in noise)):
         raise LogError(f"replay config: filter.velocity_noise_std must be 3 numbers >= 0 (v, omega, varpi), got {noise!r}")
+    if doc["features"].get("source") == "image":
+        _check_marker(doc)
     if geo["Dx"] == 0:
         raise LogError("replay config: geometry.Dx must be nonzero: J_r is singular (det J_r = Dx)")
     if doc["depth"]["source"] == "fixed" and not doc["depth"].get("value", 0) > 0:
@@ -168,6 +180,23 @@ def _check(doc: dict) -> dict:
                 or pair[0] < 1 or pair[1] < 1):
             raise LogError(f"replay config: windows.explicit[{i}] must be [start_step >= 1, length_steps >= 1], got {pair!r}")
     return doc
+
+
+def _check_marker(doc: dict) -> None:
+    """``features.source = "image"``: a ``[marker]`` with its size, and features in the layout the detector writes."""
+    from robot.fiducial import Marker
+
+    m = doc.get("marker", {})
+    if "size_m" not in m:
+        raise LogError("replay config: features.source = 'image' needs marker.size_m, the side of the marker's black "
+                       "square (m), and marker.dictionary and marker.id if not DICT_4X4_50 and 0")
+    try:
+        Marker(m.get("dictionary", "DICT_4X4_50"), m.get("id", 0), m["size_m"])
+    except ValueError as exc:
+        raise LogError(f"replay config: marker.{str(exc).replace('size must', 'size_m must')}") from None
+    if doc["features"]["layout"] != "camera_px":
+        raise LogError(f"replay config: features.layout is a PointCloud2's; with features.source = 'image' the "
+                       f"features are camera_px, got features.layout = {doc['features']['layout']!r}")
 
 
 def load(path: Path | None, log: Path) -> dict:

@@ -5,7 +5,10 @@ The messages and their field mapping are :mod:`experiments.logs.messages`'s; the
 keeps them: ``s_meas``) of the points seen, the velocities the encoders' (``q_measured``: delay, drift,
 noise), the pan angle the encoder's reading (``theta_meas``) where the log has it. The configuration a
 replay needs (topics, geometry, depth source) goes in the sidecar ``FILE.visloss.toml``
-(:mod:`experiments.logs.config`), so ``visloss replay FILE`` needs no other argument.
+(:mod:`experiments.logs.config`), so ``visloss replay FILE`` needs no other argument. With ``--images``
+(a run whose landmark is an ArUco marker), the camera's frames too, as PNG ``CompressedImage`` messages
+(:mod:`experiments.logs.images`), and the sidecar's ``[marker]`` and principal point, so that setting
+``features.source = "image"`` replays the features found in them.
 """
 
 from __future__ import annotations
@@ -15,9 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from experiments import provenance
-from experiments.logs import config as configs, messages
+from experiments.logs import config as configs, images, messages
 from experiments.sim import scenario as scenarios
 from experiments.sim.runlog import RunLog
+from robot.fiducial import opencv
 
 #: the stamp of a run's step 0, seconds since the Unix epoch (a fixed, documented origin)
 EPOCH_S = 1_700_000_000
@@ -42,7 +46,7 @@ def _columns(log: RunLog, px: float) -> dict[str, np.ndarray]:
     return cols
 
 
-def _config(sc, log: RunLog, fmt: str, run_dir: Path) -> dict:
+def _config(sc, log: RunLog, fmt: str, run_dir: Path, with_images: bool = False) -> dict:
     doc = {k: dict(v) for k, v in configs.DEFAULTS.items()}
     g, f = sc.model_geometry()  # what the robot's model believes (calibration errors included)
     cam = sc.camera.camera
@@ -54,12 +58,16 @@ def _config(sc, log: RunLog, fmt: str, run_dir: Path) -> dict:
     doc["pan"] = {**doc["pan"], "rate": "stamped"}
     if sc.depth == "fixed":
         doc["depth"] = {"source": "fixed", "value": float(sc.depth_guess)}
+    if with_images:  # the frames' principal point in ROS's convention (pixel j centred on j) and the marker
+        m = sc.landmark.marker
+        doc["geometry"].update(cx=cam.width / 2 - 0.5, cy=cam.height / 2 - 0.5)
+        doc["marker"] = {"dictionary": m.dictionary, "id": m.id, "size_m": m.size}
     doc["source"] = {"run": str(run_dir), "scenario": log.scenario, "estimator": log.estimator, "seed": int(log.seed),
                      "format": fmt}
     return doc
 
 
-def _write_bag(out: Path, cols: dict, sc, n: int, fmt: str, joint: str, topics: dict) -> None:
+def _write_bag(out: Path, cols: dict, sc, n: int, fmt: str, joint: str, topics: dict, frames=None) -> None:
     ts = messages.typestore(ros1=fmt == "ros1")
     if fmt == "ros1":
         from rosbags.rosbag1 import Writer
@@ -75,6 +83,8 @@ def _write_bag(out: Path, cols: dict, sc, n: int, fmt: str, joint: str, topics: 
         conns = {key: writer.add_connection(topics[key], msgtype, typestore=ts) for key, msgtype in (
             ("odometry", "nav_msgs/msg/Odometry"), ("joint_states", "sensor_msgs/msg/JointState"),
             ("features", "sensor_msgs/msg/PointCloud2"), ("camera_info", "sensor_msgs/msg/CameraInfo"))}
+        if frames is not None:
+            conns["image"] = writer.add_connection(topics["image"], "sensor_msgs/msg/CompressedImage", typestore=ts)
 
         def put(key, stamp, msg):
             writer.write(conns[key], stamp, serialize(msg, msg.__msgtype__))
@@ -89,6 +99,8 @@ def _write_bag(out: Path, cols: dict, sc, n: int, fmt: str, joint: str, topics: 
             s = np.array([c for i in range(n) for c in (cols[f"X{i}_px"][k], cols[f"Y{i}_px"][k])])
             vis = np.array([bool(cols[f"visible{i}"][k]) for i in range(n)])
             put("features", stamp, messages.features(ts, stamp, s, vis, np.array([cols[f"depth{i}"][k] for i in range(n)])))
+            if frames is not None:
+                put("image", stamp, images.png_frame(ts, stamp, next(frames)))
 
 
 def _check_out(out: Path, fmt: str) -> None:
@@ -110,8 +122,9 @@ def _check_out(out: Path, fmt: str) -> None:
     provenance.check_output_folder(out.parent, "--out's folder")
 
 
-def export_run(run_dir: Path, out: Path, fmt: str = "ros2") -> list[Path]:
-    """Write the run in ``run_dir`` (``log.npz`` + ``log.json``) to ``out`` and its sidecar; returns both paths."""
+def export_run(run_dir: Path, out: Path, fmt: str = "ros2", with_images: bool = False) -> list[Path]:
+    """Write the run in ``run_dir`` (``log.npz`` + ``log.json``) to ``out`` and its sidecar (``with_images``: its
+    camera's frames too); returns both paths."""
     run_dir, out = Path(run_dir), Path(out)
     if fmt not in FORMATS:
         raise configs.LogError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
@@ -122,10 +135,18 @@ def export_run(run_dir: Path, out: Path, fmt: str = "ros2") -> list[Path]:
     if (out.suffix != want) if want else out.suffix in SUFFIXES.values():  # replay tells the formats by the name
         raise configs.LogError(f"--out {out}: a {fmt} log is " + (f"a file named *{want}" if want else
                                f"a folder, not named *{out.suffix}") + " (replay reads the format from the name)")
+    if with_images and fmt not in ("ros2", "mcap", "ros1"):
+        raise configs.LogError(f"--images writes sensor_msgs/CompressedImage messages: it needs a bag (--format ros2, "
+                               f"mcap or ros1), got --format {fmt}")
     log = RunLog.load(run_dir / "log.npz")
     sc = scenarios.from_dict(provenance.read_json(run_dir / "log.json", strict=False)["config"])  # the scenario as run
+    if with_images and sc.landmark.marker is None:
+        raise configs.LogError(f"--images: the run's scenario {sc.name!r} has no [landmark.marker]: the frames are "
+                               "written for a marker, whose corners a replay finds in them")
+    if with_images:
+        opencv()  # its absence named before any file is written
     cols = _columns(log, sc.camera.camera.pixels_per_unit)
-    doc = _config(sc, log, fmt, run_dir)
+    doc = _config(sc, log, fmt, run_dir, with_images)
     out.parent.mkdir(parents=True, exist_ok=True)
     if fmt in ("csv", "parquet"):
         import pandas as pd
@@ -133,7 +154,8 @@ def export_run(run_dir: Path, out: Path, fmt: str = "ros2") -> list[Path]:
         df = pd.DataFrame(cols)
         df.to_csv(out, index=False) if fmt == "csv" else df.to_parquet(out, index=False)
     else:
-        _write_bag(out, cols, sc, log["z"].shape[1], fmt, doc["pan"]["joint"], doc["topics"])
+        _write_bag(out, cols, sc, log["z"].shape[1], fmt, doc["pan"]["joint"], doc["topics"],
+                   images.frames(sc, log) if with_images else None)
     side = configs.sidecar(out)
     side.write_text("# visloss replay configuration, written by `visloss export` (docs: experiments/logs/config.py)\n"
                     + configs.dumps(doc))
@@ -141,7 +163,7 @@ def export_run(run_dir: Path, out: Path, fmt: str = "ros2") -> list[Path]:
 
 
 def main(args) -> int:
-    paths = export_run(Path(args.run_dir), Path(args.out_file), args.format)
-    print(f"wrote {paths[0]} ({args.format}) and {paths[1]}")
+    paths = export_run(Path(args.run_dir), Path(args.out_file), args.format, getattr(args, "images", False))
+    print(f"wrote {paths[0]} ({args.format}{', with images' if getattr(args, 'images', False) else ''}) and {paths[1]}")
     return 0
 

@@ -15,7 +15,9 @@ One period ``k`` of a log is, at the stamp ``t_k`` of the robot's (jittered) clo
   unit of ``f``), ``visible`` (1 or 0; a hidden point's ``x``, ``y`` are NaN) and ``depth`` (m, the
   depth source's value while seen; NaN otherwise). float32 fields are read too;
 - ``sensor_msgs/msg/CameraInfo`` on the camera topic (once, at the first stamp): ``width``,
-  ``height`` and ``k = [fx, 0, cx, 0, fy, cy, 0, 0, 1]`` with ``fx = fy = focal_px``.
+  ``height`` and ``k = [fx, 0, cx, 0, fy, cy, 0, 0, 1]`` with ``fx = fy = focal_px``;
+- with ``visloss export --images``, ``sensor_msgs/msg/CompressedImage`` on the image topic: the camera's
+  frame at ``t_k`` as a PNG (``format = "bgr8; png compressed bgr8"``, :mod:`experiments.logs.images`).
 """
 
 from __future__ import annotations
@@ -95,6 +97,12 @@ def camera_info(ts, stamp_ns: int, width: int, height: int, focal_px: float):
     return cls(header=_header(ts, stamp_ns, "camera"), height=int(height), width=int(width), distortion_model="plumb_bob",
                **{(key.upper() if upper else key): value for key, value in matrices.items()}, binning_x=0, binning_y=0,
                roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+
+
+def compressed_image(ts, stamp_ns: int, data: bytes, fmt: str):
+    """``sensor_msgs/msg/CompressedImage`` of encoded bytes (``fmt`` as image_transport writes it)."""
+    return ts.types["sensor_msgs/msg/CompressedImage"](header=_header(ts, stamp_ns, "camera"), format=fmt,
+                                                       data=np.frombuffer(data, dtype=np.uint8))
 
 
 def read_camera_info(msg) -> dict[str, float]:
