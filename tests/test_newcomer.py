@@ -13,7 +13,7 @@ import pytest
 import estimators
 from estimators import registry
 from experiments import cli
-from experiments.studies import bench, sweep
+from experiments.studies import bench, sweep, sweep_specs
 
 ROOT = Path(__file__).resolve().parent.parent
 BACKENDS = ("filterpy", "scipy.integrate", "numba", "jax", "casadi")
@@ -81,7 +81,7 @@ def test_sweep_name_with_seeds_runs_that_many(tmp_path, monkeypatch, capsys):
     shipped.mkdir()
     (shipped / "tiny.toml").write_text('# a tiny sweep\nname = "tiny"\nscenario = "paper-sim"\nestimators = ["exact"]\n'
                                        'seeds = 5\nruns_per_task = 5\nmax_steps = 8\n\n[grid]\n"camera.feature_noise_px" = [0.0, 1.0]\n')
-    monkeypatch.setattr(sweep, "SPEC_DIR", shipped)
+    monkeypatch.setattr(sweep_specs, "SPEC_DIR", shipped)
     out = tmp_path / "o"
     assert cli.main(["sweep", "tiny", "--seeds", "2", "--out", str(out), "--workers", "1", "--no-progress"]) == 0
     printed = capsys.readouterr().out

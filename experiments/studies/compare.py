@@ -116,19 +116,20 @@ def stored_run(sc: scenarios.Scenario, name: str, folder: Path) -> RunLog | None
     return check_stored(sc, name, folder)[0]
 
 
-def check_stored(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLog | None, str | None]:
+def check_stored(sc: scenarios.Scenario, name: str, folder: Path,
+                 stamp: dict | None = None) -> tuple[RunLog | None, str | None]:
     """``(log, None)`` for a run that can be reused; ``(None, None)`` when nothing is stored or it is of another
     configuration or code (a silent rerun); ``(None, why)`` when a run of this fingerprint is stored but its
     files are missing, altered or damaged: every file of :data:`STORED_FILES` must match the SHA-256 that
     ``run.json`` keeps of it, since a fingerprint alone would reuse a rewritten ``log.npz``."""
     try:
-        stamp = provenance.read_json(folder / FINGERPRINT)
+        stored = provenance.read_json(folder / FINGERPRINT)
     except FileNotFoundError:
         return None, None
     except (OSError, ValueError) as exc:
         return None, f"{FINGERPRINT} is unreadable ({type(exc).__name__})"
-    files = stamp.pop("files", None) if isinstance(stamp, dict) else None
-    if stamp != fingerprint(sc, name):
+    files = stored.pop("files", None) if isinstance(stored, dict) else None
+    if stored != (fingerprint(sc, name) if stamp is None else stamp):
         return None, None
     if not isinstance(files, dict) or set(files) != set(STORED_FILES):
         return None, f"{FINGERPRINT} keeps no checksum of the run's files"
@@ -145,10 +146,11 @@ def check_stored(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLo
         return None, str(exc).splitlines()[0]
 
 
-def new_run(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLog | None, dict]:
+def new_run(sc: scenarios.Scenario, name: str, folder: Path, stamp: dict | None = None) -> tuple[RunLog | None, dict]:
     """``(log, row)`` of a new run written to ``folder`` (in this process or a worker's). A run that raises an
-    expected error (a ``ValueError``: a bad start, an overflow) gets an error row and no log."""
-    stamp = fingerprint(sc, name)
+    expected error (a ``ValueError``: a bad start, an overflow) gets an error row and no log. ``stamp``: its
+    :func:`fingerprint`, as the process that will check it computed it (a worker's own could see other code)."""
+    stamp = dict(fingerprint(sc, name) if stamp is None else stamp)
     (folder / FINGERPRINT).unlink(missing_ok=True)
     try:
         log = closed_loop.run(sc, name)
@@ -206,8 +208,8 @@ def _end_with_parent(parent: int, every_s: float = 0.5) -> None:
 
 
 def _new_run_job(job: tuple) -> tuple:
-    i, sc, name, folder = job
-    return (i, *new_run(sc, name, folder))
+    i, sc, name, folder, stamp = job
+    return (i, *new_run(sc, name, folder, stamp))
 
 
 def _new_runs_task(task: list[tuple]) -> list[tuple]:
@@ -226,9 +228,10 @@ def runs(jobs: list, out: Path, workers: int | None = None, start_pool=None, dam
     new = []
     for i, (sc, name) in enumerate(jobs):
         folder = out / "runs" / sc.name / name
-        log, why = check_stored(sc, name, folder)
+        stamp = fingerprint(sc, name)
+        log, why = check_stored(sc, name, folder, stamp)
         if log is None:
-            new.append((i, sc, name, folder))
+            new.append((i, sc, name, folder, stamp))
             if why is not None and damaged is not None:
                 damaged.append((folder, why))
         else:
