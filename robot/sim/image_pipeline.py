@@ -384,6 +384,10 @@ def extract_marker(image: np.ndarray, marker: Marker, camera: PinholeCamera, sty
                    row_step: int = 4) -> ImageMeasurement:
     """:func:`extract` for a landmark that is a fiducial marker: its 4 corners, seen together or not at all.
 
+    A marker found within a pixel of an occluder (in the corners' rows) is cut: no corner is visible, all
+    are ``partial`` (the detector decodes a marker whose border an occluder hides in part, and gives the
+    occluder's edge as the marker's).
+
     The detector's pixels are OpenCV's (pixel ``j`` centred on ``j``), this module's are centred on
     ``j + 1/2``: the corners move by half a pixel, and the principal point is ``(W/2, H/2)`` here. The depths
     are the corners' from the marker's size (:func:`robot.fiducial.corner_depths`).
@@ -393,16 +397,19 @@ def extract_marker(image: np.ndarray, marker: Marker, camera: PinholeCamera, sty
     if image.shape != (H, W, 3) or image.dtype != np.uint8:
         raise ValueError(f"image must be a ({H}, {W}, 3) uint8 array, got shape {image.shape} and dtype {image.dtype}")
     S = max(int(row_step), 1)
-    occ_sub, _ = _coarse_segmentation(image, class_lut(style), S)
+    # the occluder's colour within 50 (of 255): the marker's greys are 84 or more from it (90 lets some in)
+    occ_sub, _ = _coarse_segmentation(image, class_lut(style, 50.0), S)
     borders = tuple(_runs(occ_sub.any(axis=0)))
     corners = detect_corners(grey(image), marker)
     s, pixels, visible, partial = _nothing_seen(4)
     if corners is None:
         return ImageMeasurement(s, visible, 0.0, borders, False, pixels, partial)
     pixels, visible = corners + 0.5, np.ones(4, dtype=bool)
+    d_occ, band = _d_occ(pixels, visible, 0.0, occ_sub, S, bool(borders))
+    if d_occ <= 1.0:  # an occluder at its edge: ArUco decodes a cut border, its quad's side the occluder's edge
+        return ImageMeasurement(s, ~visible, 0.0, borders, True, pixels, visible, band)
     s = camera.from_pixels(pixels[None])[0]
     depth = corner_depths(pixels, marker.size, camera.focal_px, camera.focal_px, 0.5 * W, 0.5 * H)
-    d_occ, band = _d_occ(pixels, visible, 0.0, occ_sub, S, bool(borders))
     return ImageMeasurement(s, visible, d_occ, borders, True, pixels, partial, band, depth)
 
 
