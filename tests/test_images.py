@@ -183,6 +183,10 @@ def test_the_closed_loop_runs_on_the_markers_corners(short):
     np.testing.assert_array_equal(seen, ~np.isin(np.arange(60), np.arange(40, 45)))  # only the failure hides it
     e = (log["s_meas"][seen] - log["s"][seen]) * PX
     assert np.hypot(e[:, 0::2], e[:, 1::2]).max() < CORNER_TOL_PX
+    from experiments.plots.frames import frame  # the --frames figure measures as the run did
+
+    sc = scenarios.from_dict(json.loads((run / "log.json").read_text())["config"])
+    np.testing.assert_array_equal(frame(sc, log, 10)[1].s, log["s_meas"][10])
 
 
 def _image_config(bag: Path, tmp_path: Path) -> Path:

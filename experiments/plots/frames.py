@@ -22,7 +22,7 @@ import numpy as np
 from experiments.sim.metrics import loss_windows
 from experiments.sim.runlog import RunLog
 from experiments.sim.scenario import Scenario
-from robot.sim.image_pipeline import ImageMeasurement, extract
+from robot.sim.image_pipeline import ImageMeasurement, extract, extract_marker
 from robot.sim.render import layout_of, render
 
 
@@ -49,6 +49,8 @@ def frame(scenario: Scenario, log: RunLog, k: int) -> tuple[np.ndarray, ImageMea
     image = render(scenario.world, scenario.landmark, log["pose"][k], float(log["theta"][k]), scenario.geometry, cam,
                    layout=layout)
     s_true = np.asarray(log["s"][k], dtype=float)
+    if scenario.landmark.marker is not None:  # a fiducial: its detector's corners
+        return image, extract_marker(image, scenario.landmark.marker, cam)
     meas = extract(image, scenario.landmark.n, cam, layout, expected=s_true)
     return image, meas
 
