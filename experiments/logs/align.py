@@ -51,12 +51,18 @@ def cumulative(ts: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def period_means(ts: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
     """The mean of a velocity signal over each period ``(t[k-1], t[k]]``, ``(N, d)``; row 0 is NaN (no period
-    ends there) and so is a period the signal does not cover."""
+    ends there) and so is a period the signal does not cover, or whose interpolant meets a NaN sample."""
+    values = np.asarray(values, dtype=float).reshape(len(ts), -1)
     if len(ts) < 2:
-        return np.full((np.size(t), np.asarray(values).reshape(len(ts), -1).shape[1]), np.nan)
-    F = cumulative(ts, values, t)
+        return np.full((np.size(t), values.shape[1]), np.nan)
+    bad = ~np.isfinite(values)  # a NaN sample spoils the periods its interpolant reaches, not every later one
+    F = cumulative(ts, np.where(bad, 0.0, values), t)
     out = np.full_like(F, np.nan)
     out[1:] = (F[1:] - F[:-1]) / np.diff(t)[:, None]
+    seen_bad = np.vstack([np.zeros((1, bad.shape[1]), dtype=int), np.cumsum(bad, axis=0)])  # among samples 0..j-1
+    lo = np.clip(np.searchsorted(ts, t[:-1], side="right") - 1, 0, len(ts) - 1)  # the samples a period's mean uses
+    hi = np.clip(np.searchsorted(ts, t[1:], side="left"), 0, len(ts) - 1)
+    out[1:][seen_bad[hi + 1] - seen_bad[lo] > 0] = np.nan
     return out
 
 

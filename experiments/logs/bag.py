@@ -122,7 +122,10 @@ class Streams:
                     self.joints.setdefault(name, []).append((ns, float(msg.position[i]), velocity))
         else:
             self._increasing(topic, ns)
-            s, vis, depth = messages.read_features(msg)
+            try:
+                s, vis, depth = messages.read_features(msg)
+            except ValueError as exc:  # the message's own layout: name the topic it came on
+                raise LogError(f"{topic}: {exc} (set topics.features to the tracker's PointCloud2)") from None
             known = next((f[3].size for f in self.features if f[3] is not None), None)
             if vis.size == 0:  # an empty cloud: the tracker lost the landmark
                 self.features.append((ns, None, None, None))

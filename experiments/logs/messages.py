@@ -128,13 +128,21 @@ def read_features(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if a not in fields or b not in fields:
         raise ValueError(f"a features message needs fields x and y (or u and v), got {', '.join(fields) or 'none'}")
     data = np.asarray(msg.data, dtype=np.uint8).tobytes()
+    rows, cols = int(msg.height), int(msg.width)
 
     def column(name):
         f = fields[name]
         if f.datatype not in (_FLOAT64, _FLOAT32):
             raise ValueError(f"features field {name!r} must be float32 or float64, got PointField datatype {f.datatype}")
-        kind = ("<" if not msg.is_bigendian else ">") + ("f8" if f.datatype == _FLOAT64 else "f4")
-        return np.ndarray((n,), dtype=kind, buffer=data, offset=f.offset, strides=(msg.point_step,)).astype(float)
+        kind = np.dtype(("<" if not msg.is_bigendian else ">") + ("f8" if f.datatype == _FLOAT64 else "f4"))
+        # point (r, c) starts at r row_step + c point_step: a row may end in padding (an organised cloud's)
+        end = (rows - 1) * msg.row_step + (cols - 1) * msg.point_step + f.offset + kind.itemsize
+        if end > len(data):
+            raise ValueError(f"features field {name!r} of point {n - 1} ends at byte {end}, past the message's "
+                             f"{len(data)} bytes of data (height {rows}, width {cols}, point_step {msg.point_step}, "
+                             f"row_step {msg.row_step})")
+        return np.ndarray((rows, cols), dtype=kind, buffer=data, offset=f.offset,
+                          strides=(msg.row_step, msg.point_step)).ravel().astype(float)
 
     s = np.empty(2 * n)
     s[0::2], s[1::2] = column(a), column(b)

@@ -173,12 +173,17 @@ def _max_gap(cfg: dict, ts: np.ndarray) -> float:
 
 
 def _gap_notes(name: str, ts: np.ndarray, limit: float, t0: float, t1: float) -> list[str]:
-    """One line per stretch of the features' span over which an input logged nothing for longer than ``limit``."""
+    """One line per stretch of the features' span over which an input logged nothing for longer than ``limit``,
+    or that it does not reach (it starts after the first frame or ends before the last)."""
     notes = []
+    if ts[0] > t0:
+        notes.append(f"{name}: no message before t = {ts[0]:.3f} s, after the first frame's t = {t0:.3f} s")
     for j in np.flatnonzero(np.diff(ts) > limit):
         if ts[j + 1] > t0 and ts[j] < t1:
             notes.append(f"{name}: no message from t = {ts[j]:.3f} s to {ts[j + 1]:.3f} s ({ts[j + 1] - ts[j]:.3f} s > "
                          f"the {limit:.3f} s limit, timing.max_gap_s)")
+    if ts[-1] < t1:
+        notes.append(f"{name}: no message after t = {ts[-1]:.3f} s, before the last frame's t = {t1:.3f} s")
     return notes
 
 

@@ -191,8 +191,10 @@ def replay(rec: Recording, cfg: dict, names: list[str], show: bool = True) -> tu
         for i, ((a, L), good) in enumerate(zip(windows, valid)):
             base = {"window": i, "start_step": a, "length_steps": L, "estimator": name}
             if not good:
-                rows.append({**base, "status": "not scorable (the log did not see every point, an input gap, or the "
-                             "tracker silent)", **dict.fromkeys(ROW_KEYS[5:], None)})
+                why = (f"steps {a} .. {a + L - 1} are not all inside the log's steps 1 .. {rec.steps - 1} "
+                       "(windows.explicit)" if a + L > rec.steps else
+                       "the log did not see every point, an input gap, or the tracker silent")
+                rows.append({**base, "status": f"not scorable ({why})", **dict.fromkeys(ROW_KEYS[5:], None)})
                 continue
             err = next(got)
             if isinstance(err, str):
