@@ -194,3 +194,41 @@ def test_two_odometry_messages_with_one_stamp_are_one_line_naming_the_topic(tmp_
     records.append((stamp + 1, "/odom", messages.odometry(TS, stamp, (0, 0, 0), 0.2, 0.0)))
     with pytest.raises(LogError, match=r"^/odom: stamps do not increase at 1060000000 ns \(after 1060000000 ns\)$"):
         read_log(_write(tmp_path / "b", records), _cfg())
+
+
+# --- JointState arrays left empty (ROS's rule: every array the size of name, or empty) ----------------------------
+
+def _joint_state(stamp: int, names, position=(), velocity=()):
+    return TS.types["sensor_msgs/msg/JointState"](header=messages._header(TS, stamp, ""), name=list(names),
+                                                  position=np.array(position, dtype=float),
+                                                  velocity=np.array(velocity, dtype=float), effort=np.array([]))
+
+
+def _split_joints(with_positions: bool = True):
+    """The pan's angle in one JointState (with a wheel's name beside it, no velocities) and its velocity in another,
+    5 ms later, on one topic: it was an IndexError on the empty position array, a traceback."""
+    out = [r for r in _records() if r[1] != "/joint_states"]
+    for k in range(170):
+        s = T0 + 10_000_000 * k
+        if with_positions:
+            out.append((s, "/joint_states", _joint_state(s, ["pan", "left_wheel"], [0.1 + 0.01 * k, 3.0])))
+        out.append((s + 5_000_000, "/joint_states", _joint_state(s + 5_000_000, ["pan"], velocity=[1.0])))
+    return out
+
+
+@pytest.mark.parametrize("rate", ["angle", "velocity"])
+def test_a_pan_joint_whose_messages_leave_an_array_empty_replays(tmp_path, rate):
+    rec = read_log(_write(tmp_path / "b", _split_joints()), _cfg(pan={"rate": rate}))
+    late = rate == "velocity"  # the velocities start 5 ms after the first frame: its period is theirs to cover
+    assert np.flatnonzero(rec.gaps).tolist() == ([1] if late else [])
+    assert rec.notes == (("pan joint 'pan' velocity: no message before t = 0.005 s, after the first frame's "
+                          "t = 0.000 s",) if late else ())
+    np.testing.assert_allclose(rec.theta, 0.1 + rec.t, rtol=1e-12)  # 0.01 rad every 10 ms, from t = 0
+    np.testing.assert_allclose(rec.qdot[1 + late:, 2], 1.0, rtol=1e-12)
+    assert sum(r["status"] == "ok" for r in replay(rec, _cfg(), ["exact"], show=False)[0]) == 6
+
+
+def test_a_pan_joint_without_positions_is_one_line_naming_the_key(tmp_path):
+    with pytest.raises(LogError, match=r"^the pan joint 'pan' has no positions in its JointState messages: a replay "
+                                       r"needs its angle; set pan\.joint \(and pan\.topic\)"):
+        read_log(_write(tmp_path / "b", _split_joints(with_positions=False)), _cfg())

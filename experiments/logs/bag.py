@@ -119,7 +119,8 @@ class Streams:
                         continue  # the same joint state read for a second role (pan and wheels on one topic)
                     self._increasing(name, ns)
                     velocity = float(msg.velocity[i]) if len(msg.velocity) > i else math.nan
-                    self.joints.setdefault(name, []).append((ns, float(msg.position[i]), velocity))
+                    position = float(msg.position[i]) if len(msg.position) > i else math.nan  # empty: not logged
+                    self.joints.setdefault(name, []).append((ns, position, velocity))
         else:
             self._increasing(topic, ns)
             try:

@@ -129,6 +129,13 @@ def _joint(st: Streams, name: str, role: str, key: str, origin: int) -> tuple[np
     return _seconds(rows, origin)
 
 
+def _logged(ts: np.ndarray, values: np.ndarray, column: int) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of a joint's ``column`` (0: position, 1: velocity) that its messages carry: a JointState may
+    leave an array empty (ROS's rule), or a message may hold a joint's velocity and another its position."""
+    keep = np.isfinite(values[:, column])
+    return ts[keep], values[keep, column]
+
+
 def _feature_scale(cfg: dict, camera: dict | None) -> dict[str, float]:
     """``fx``, ``fy`` (pixels per unit of ``f``, times ``f``), ``cx``, ``cy``: the configuration's, else CameraInfo's."""
     geo, cam = cfg["geometry"], camera or {}
@@ -221,19 +228,26 @@ def _pan(st: Streams, cfg: dict, t: np.ndarray, origin: int):
     pan_t, pan = _joint(st, pan_cfg["joint"], "pan", "pan.joint (and pan.topic)", origin)
     _check_stamps(f"pan joint {pan_cfg['joint']!r}", pan_t)
     sign = (-1.0 if pan_cfg["reversed"] else 1.0) * (math.pi / 180.0 if pan_cfg["unit"] == "deg" else 1.0)
-    theta = sign * align.interpolate(pan_t, pan[:, 0], t)
+    (pan_t, angle), (rate_t, rate) = _logged(pan_t, pan, 0), _logged(pan_t, pan, 1)
+    if not pan_t.size:
+        raise LogError(f"the pan joint {pan_cfg['joint']!r} has no positions in its JointState messages: a replay needs "
+                       "its angle; set pan.joint (and pan.topic) to the joint whose angle is logged")
+    theta = sign * align.interpolate(pan_t, angle, t)
     if pan_cfg["rate"] == "angle":
-        varpi = sign * align.rates(pan_t, pan[:, 0], t)[:, 0]
+        varpi = sign * align.rates(pan_t, angle, t)[:, 0]
     elif pan_cfg["rate"] == "stamped":
-        varpi = sign * align.stamped(pan_t, pan[:, 1], t)[:, 0]
+        varpi = sign * align.stamped(rate_t, rate, t)[:, 0]
     else:
-        if not np.isfinite(pan[:, 1]).any():
+        if not rate_t.size:
             raise LogError(f"the pan joint {pan_cfg['joint']!r} has no velocities; set pan.rate = \"angle\" (its rate "
                            "from the interpolated angles)")
-        varpi = sign * align.period_means(pan_t, pan[:, 1], t)[:, 0]
-    limit = _max_gap(cfg, pan_t)
-    return (theta, varpi, align.uncovered(pan_t, t, limit),
-            _gap_notes(f"pan joint {pan_cfg['joint']!r}", pan_t, limit, t[0], t[-1]))
+        varpi = sign * align.period_means(rate_t, rate, t)[:, 0]
+    name, gaps, notes = f"pan joint {pan_cfg['joint']!r}", np.zeros(t.size, dtype=bool), []
+    for ts, what in ((pan_t, ""), (rate_t, " velocity")) if pan_cfg["rate"] != "angle" else ((pan_t, ""),):
+        limit = _max_gap(cfg, ts)
+        gaps |= align.uncovered(ts, t, limit)
+        notes += _gap_notes(name + what, ts, limit, t[0], t[-1])
+    return theta, varpi, gaps, notes
 
 
 def _base_velocity(st: Streams, cfg: dict, t: np.ndarray, origin: int):
@@ -252,14 +266,18 @@ def _base_velocity(st: Streams, cfg: dict, t: np.ndarray, origin: int):
         limit = _max_gap(cfg, vt)
         return vw, align.uncovered(vt, t, limit), _gap_notes(f"odometry {topic!r}", vt, limit, t[0], t[-1])
     w = cfg["wheels"]
-    sides = [_joint(st, w[side], "wheel", f"wheels.{side}", origin) for side in ("left", "right")]
-    if w.get("rate", "angle") == "angle":
-        wl, wr = (align.rates(ts, values[:, 0], t)[:, 0] for ts, values in sides)
+    column = 0 if w.get("rate", "angle") == "angle" else 1
+    sides = [_logged(*_joint(st, w[side], "wheel", f"wheels.{side}", origin), column) for side in ("left", "right")]
+    if column == 0:
+        if not all(ts.size for ts, _ in sides):
+            raise LogError("the wheel joints have no positions; set wheels.rate = \"velocity\" (their rates from the "
+                           "joint velocities)")
+        wl, wr = (align.rates(ts, values, t)[:, 0] for ts, values in sides)
     else:
-        if not all(np.isfinite(values[:, 1]).any() for _, values in sides):
+        if not all(ts.size for ts, _ in sides):
             raise LogError("the wheel joints have no velocities; set wheels.rate = \"angle\" (their rates from the "
                            "interpolated angles)")
-        wl, wr = (align.period_means(ts, values[:, 1], t)[:, 0] for ts, values in sides)
+        wl, wr = (align.period_means(ts, values, t)[:, 0] for ts, values in sides)
     vw = np.column_stack([w["radius"] * (wl + wr) / 2, w["radius"] * (wr - wl) / w["track"]])
     gaps, notes = np.zeros(t.size, dtype=bool), []
     for side, (ts, _) in zip(("left", "right"), sides):
