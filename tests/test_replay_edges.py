@@ -232,3 +232,34 @@ def test_a_pan_joint_without_positions_is_one_line_naming_the_key(tmp_path):
     with pytest.raises(LogError, match=r"^the pan joint 'pan' has no positions in its JointState messages: a replay "
                                        r"needs its angle; set pan\.joint \(and pan\.topic\)"):
         read_log(_write(tmp_path / "b", _split_joints(with_positions=False)), _cfg())
+
+
+# --- wrapped angles: a continuous joint's driver may report its angle modulo a turn --------------------------
+
+@pytest.mark.parametrize("unit, turn", [("rad", 2 * math.pi), ("deg", 360.0)])
+def test_a_pan_angle_wrapped_by_its_driver_is_unwrapped(tmp_path, unit, turn):
+    """The pan turns at 1 rad/s through +-pi (or +-180 degrees); its driver wraps the angle. Each period's
+    varpi must stay 1 rad/s (a period across the wrap read about -2 pi / dt before)."""
+    scale = 180.0 / math.pi if unit == "deg" else 1.0
+    out = [r for r in _records() if r[1] != "/joint_states"]
+    for k in range(170):
+        s = T0 + 10_000_000 * k
+        angle = (3.0 + 0.01 * k) * scale  # passes pi at k = 15
+        wrapped = (angle + turn / 2) % turn - turn / 2
+        out.append((s, "/joint_states", messages.joint_state(TS, s, "pan", wrapped, 1.0 * scale)))
+    rec = read_log(_write(tmp_path / "b", out), _cfg(pan={"unit": unit}))
+    np.testing.assert_allclose(rec.qdot[1:, 2], 1.0, rtol=1e-9)
+    np.testing.assert_allclose(rec.theta, 3.0 + rec.t, rtol=1e-12)
+
+
+def test_wrapped_wheel_angles_are_unwrapped(tmp_path):
+    """Both wheels turn at 2 rad/s (r = 0.1 m: v = 0.2 m/s, omega = 0), their angles wrapped to +-pi."""
+    out = [r for r in _records() if r[1] != "/odom"]
+    for k in range(90):
+        s = T0 + 20_000_000 * k
+        a = (2.0 + 2.0 * 0.02 * k + math.pi) % (2 * math.pi) - math.pi  # passes pi at t = 0.57 s
+        out.append((s, "/wheels", _joint_state(s, ["left_wheel", "right_wheel"], [a, a], [2.0, 2.0])))
+    cfg = _cfg(velocity={"source": "wheels"}, wheels={"left": "left_wheel", "right": "right_wheel", "radius": 0.1,
+                                                       "track": 0.4, "topic": "/wheels"})
+    rec = read_log(_write(tmp_path / "b", out), cfg)
+    np.testing.assert_allclose(rec.qdot[1:, :2], np.tile([0.2, 0.0], (rec.steps - 1, 1)), atol=1e-12)

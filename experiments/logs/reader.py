@@ -232,6 +232,9 @@ def _pan(st: Streams, cfg: dict, t: np.ndarray, origin: int):
     if not pan_t.size:
         raise LogError(f"the pan joint {pan_cfg['joint']!r} has no positions in its JointState messages: a replay needs "
                        "its angle; set pan.joint (and pan.topic) to the joint whose angle is logged")
+    # a continuous joint's driver may wrap its angle (to +-pi, or +-180 degrees): unwrapped, so that a period
+    # across the wrap does not read a whole turn
+    angle = np.unwrap(angle, period=360.0 if pan_cfg["unit"] == "deg" else 2 * math.pi)
     theta = sign * align.interpolate(pan_t, angle, t)
     if pan_cfg["rate"] == "angle":
         varpi = sign * align.rates(pan_t, angle, t)[:, 0]
@@ -272,7 +275,7 @@ def _base_velocity(st: Streams, cfg: dict, t: np.ndarray, origin: int):
         if not all(ts.size for ts, _ in sides):
             raise LogError("the wheel joints have no positions; set wheels.rate = \"velocity\" (their rates from the "
                            "joint velocities)")
-        wl, wr = (align.rates(ts, values, t)[:, 0] for ts, values in sides)
+        wl, wr = (align.rates(ts, np.unwrap(values), t)[:, 0] for ts, values in sides)  # wheel angles wrap
     else:
         if not all(ts.size for ts, _ in sides):
             raise LogError("the wheel joints have no velocities; set wheels.rate = \"angle\" (their rates from the "
