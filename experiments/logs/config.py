@@ -67,6 +67,7 @@ conventions and one example per layout)::
     [filter]                               # the Kalman filters' noise model
     feature_noise_px = 1.0
     # velocity_noise_std = [0.01, 0.01, 0.01]   # v (m/s), omega, varpi (rad/s)
+    # depth_std = 0.01                     # the given depths' scatter, m (default: the filter's 1e-5, trusted)
 
 CSV and Parquet logs (what ``visloss export --format csv|parquet`` writes) have the columns ``t`` (s),
 ``x``, ``y`` (m), ``phi``, ``theta`` (rad), ``v`` (m/s), ``omega``, ``varpi`` (rad/s, measured over the
@@ -106,7 +107,7 @@ _FIELDS = {"topics": {"odometry": str, "joint_states": str, "features": str, "ca
            "depth": {"source": str, "value": float},
            "windows": {"lengths": list, "per_length": int, "seed": int, "explicit": list},
            "timing": {"max_gap_factor": float, "max_gap_s": float, "silent_factor": float},
-           "filter": {"feature_noise_px": float, "velocity_noise_std": list},
+           "filter": {"feature_noise_px": float, "velocity_noise_std": list, "depth_std": float},
            "source": {"run": str, "scenario": str, "estimator": str, "seed": int, "format": str}}
 #: A field that must be one of a few words: its choices.
 _CHOICES = {("pan", "unit"): ("rad", "deg"), ("pan", "rate"): ("angle", "velocity", "stamped"),
@@ -149,7 +150,7 @@ def _check(doc: dict) -> dict:
     geo = doc["geometry"]
     for table, key in (("geometry", "f"), ("geometry", "focal_px"), ("geometry", "fy"), ("wheels", "radius"),
                        ("wheels", "track"), ("timing", "max_gap_factor"), ("timing", "max_gap_s"),
-                       ("timing", "silent_factor"), ("filter", "feature_noise_px")):
+                       ("timing", "silent_factor"), ("filter", "feature_noise_px"), ("filter", "depth_std")):
         if key in doc.get(table, {}) and not doc[table][key] > 0:
             raise LogError(f"replay config: {table}.{key} must be > 0, got {doc[table][key]!r}")
     if doc["velocity"]["source"] == "wheels":

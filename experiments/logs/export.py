@@ -62,6 +62,9 @@ def _config(sc, log: RunLog, fmt: str, run_dir: Path, with_images: bool = False)
         m = sc.landmark.marker
         doc["geometry"].update(cx=cam.width / 2 - 0.5, cy=cam.height / 2 - 0.5)
         doc["marker"] = {"dictionary": m.dictionary, "id": m.id, "size_m": m.size}
+        # the marker's depths (solvePnP from its size) scatter by about 1 % (measured: RMS 0.45 %, max 1.3 % at
+        # 1-5 m): a filter that trusted them to the default 1e-5 m diverged (54 px against exact's 1.7)
+        doc["filter"] = {**doc["filter"], "depth_std": 0.01}
     doc["source"] = {"run": str(run_dir), "scenario": log.scenario, "estimator": log.estimator, "seed": int(log.seed),
                      "format": fmt}
     return doc

@@ -15,7 +15,8 @@ One period ``k`` of a log is, at the stamp ``t_k`` of the robot's (jittered) clo
   unit of ``f``), ``visible`` (1 or 0; a hidden point's ``x``, ``y`` are NaN) and ``depth`` (m, the
   depth source's value while seen; NaN otherwise). float32 fields are read too;
 - ``sensor_msgs/msg/CameraInfo`` on the camera topic (once, at the first stamp): ``width``,
-  ``height`` and ``k = [fx, 0, cx, 0, fy, cy, 0, 0, 1]`` with ``fx = fy = focal_px``;
+  ``height`` and ``k = [fx, 0, cx, 0, fy, cy, 0, 0, 1]`` with ``fx = fy = focal_px`` and ``(cx, cy)`` the
+  image's centre in ROS's pixel convention (pixel centres at integers: ``(W/2 - 1/2, H/2 - 1/2)``);
 - with ``visloss export --images``, ``sensor_msgs/msg/CompressedImage`` on the image topic: the camera's
   frame at ``t_k`` as a PNG (``format = "bgr8; png compressed bgr8"``, :mod:`experiments.logs.images`).
 """
@@ -88,11 +89,14 @@ def features(ts, stamp_ns: int, s_px: np.ndarray, visible: np.ndarray, depth: np
 
 
 def camera_info(ts, stamp_ns: int, width: int, height: int, focal_px: float):
-    k = np.array([focal_px, 0.0, width / 2, 0.0, focal_px, height / 2, 0.0, 0.0, 1.0])
+    # ROS (and OpenCV) put pixel centres at integers; the simulator's pixel j covers [j, j + 1): its principal
+    # point, the image's centre, is at (W/2, H/2) there and at (W/2 - 1/2, H/2 - 1/2) here
+    cx, cy = width / 2 - 0.5, height / 2 - 0.5
+    k = np.array([focal_px, 0.0, cx, 0.0, focal_px, cy, 0.0, 0.0, 1.0])
     T = ts.types
     cls = T["sensor_msgs/msg/CameraInfo"]
     matrices = {"d": np.zeros(5), "k": k, "r": np.eye(3).ravel(),
-                "p": np.array([focal_px, 0, width / 2, 0, 0, focal_px, height / 2, 0, 0, 0, 1, 0.0])}
+                "p": np.array([focal_px, 0, cx, 0, 0, focal_px, cy, 0, 0, 0, 1, 0.0])}
     upper = "K" in cls.__dataclass_fields__  # ROS 1 Noetic's D, K, R, P; ROS 2's d, k, r, p
     return cls(header=_header(ts, stamp_ns, "camera"), height=int(height), width=int(width), distortion_model="plumb_bob",
                **{(key.upper() if upper else key): value for key, value in matrices.items()}, binning_x=0, binning_y=0,

@@ -340,5 +340,8 @@ def read_log(path: Path, cfg: dict, progress: bool = False) -> Recording:
         return dataclasses.replace(rec, silent=silent_periods(rec.t, cfg))
     st = read_bag(path, cfg, progress)
     if not st.features:
-        raise LogError(f"topic {cfg['topics']['features']!r} has no message")
+        image = cfg["features"].get("source") == "image"
+        key = "image" if image else "features"
+        raise LogError(f"topic {cfg['topics'].get(key)!r} has no {'image' if image else 'features'} message "
+                       f"(set topics.{key})")
     return _align(st, cfg)

@@ -83,6 +83,8 @@ def create(name: str, cfg: dict, rec: Recording):
         options.update(feature_noise_px=cfg["filter"]["feature_noise_px"], pixels_per_unit=rec.pixels_per_unit)
         if "velocity_noise_std" in cfg["filter"]:
             options["velocity_noise_std"] = tuple(cfg["filter"]["velocity_noise_std"])
+        if "depth_std" in cfg["filter"]:  # a measured depth's scatter (a marker's: about 1 cm)
+            options["depth_std"] = cfg["filter"]["depth_std"]
     return _estimators.create(name, **options)
 
 
