@@ -892,3 +892,29 @@ def test_noise_and_cluster_checks_of_the_python_api():
         with pytest.raises(ValueError, match=rf"^{name} must be a finite number >= 0"):
             SonarRing(**kwargs)
     assert SonarRing(cluster=0.0).cluster == 0.0 and EncoderModel(drift=(-0.01, 0.0, 0.0)).drift[0] == -0.01
+
+
+def test_the_magnitude_bound_is_inclusive_signed_and_names_the_field():
+    """1e6 in its unit passes, one more is refused naming the field (ints and floats, either sign, and an int
+    too long for a float); nan and inf are left to the finiteness check, which names them as such."""
+    import math
+
+    from experiments.sim.toml_values import MAX_MAGNITUDE, coerce, sensible, vector
+
+    assert MAX_MAGNITUDE == 1e6
+    for value in (1e6, -1e6, 1_000_000, 3):
+        out = sensible("x", value)
+        assert out == value and type(out) is float
+    for value, shown in ((1_000_001, "1000001"), (-1_000_001, "-1000001"), (-1e300, "-1e\\+300"),
+                         (1.5e6, "1.5e\\+06")):
+        with pytest.raises(ScenarioError, match=rf"^x = {shown} is an absurd magnitude: no number of a scenario exceeds 1e\+06"):
+            sensible("x", value)
+    assert math.isinf(sensible("x", math.inf)) and math.isinf(sensible("x", -math.inf)) and math.isnan(sensible("x", math.nan))
+    with pytest.raises(ScenarioError, match=r"^camera\.feature_noise_px = 1\.00e\+400 is an absurd magnitude"):
+        coerce("camera.feature_noise_px", 10**400, float)
+    assert coerce("camera.feature_noise_px", 2, float) == 2.0
+    with pytest.raises(ScenarioError, match=r"^start\.pose\[1\] = 2e\+07 is an absurd magnitude"):
+        vector("start.pose", [0.0, 2e7, 0.0], 3)
+    with pytest.raises(ScenarioError, match=r"^start\.pose\[2\] must be a finite number, got inf"):
+        vector("start.pose", [0.0, 0.0, math.inf], 3)
+    np.testing.assert_array_equal(vector("start.pose", [1, -1e6, 0.5], 3), [1.0, -1e6, 0.5])
