@@ -4,8 +4,8 @@ DOP853 simulation of the cart, plain ``rosbags``): odometry at 50 Hz, joint stat
 and a silent one, /tf, /rosout and an image beside them.
 
 The references are the recorder's truth and the paper's ranking, never replay's own output: noise-free,
-``exact`` must score near its floor (the true mean velocities give 1.4e-4 px; the issue's bar is well under
-0.01 px), every window of a silent tracker or of a loss goes unscored, filters must carry what they
+``exact`` must score near its floor (the true mean velocities give 1.4e-4 px; measured 3.3e-4 px; the
+issue's bar is well under 0.01 px), every window of a silent tracker or of a loss goes unscored, filters must carry what they
 learnt, each layout must work or be refused in one line naming its config key, and a convention mistake
 must be said with its likely causes.
 """
@@ -65,7 +65,7 @@ def noise_free(request, tmp_path_factory):
 def test_exact_scores_near_its_floor_on_a_lab_bag(noise_free):
     _, _, _, _, rows, _ = noise_free
     med = _medians(rows)
-    assert med["exact"] < 0.01, med  # measured 0.0037 px (ROS 2 and ROS 1 alike)
+    assert med["exact"] < 0.001, med  # measured 0.00033 px (ROS 2 and ROS 1 alike), 2.4x the floor
     assert med["hold-last"] > 5.0  # the robot moves: the windows test something
     ok = [r for r in rows if r["status"] == "ok"]
     assert len({r["window"] for r in ok}) >= 10
@@ -80,7 +80,7 @@ def test_the_last_sample_before_each_frame_is_the_costly_rule(noise_free):
     path, _, cfg, rec, rows, _ = noise_free
     old = _cfg(path, velocity={"mean": "stamped"}, pan={"rate": "stamped"})
     old_rows, _ = replay(read_log(path, old), old, ["exact"], show=False)
-    assert _medians(old_rows)["exact"] > 30 * _medians(rows)["exact"]  # measured 0.41 against 0.0037 px
+    assert _medians(old_rows)["exact"] > 300 * _medians(rows)["exact"]  # measured 0.41 against 0.00033 px
 
 
 def test_no_window_straddles_a_loss_or_a_silent_tracker(noise_free):
@@ -122,19 +122,19 @@ def test_a_filter_updates_through_the_log_and_carries_it_into_the_loss(noisy):
 WHEELS = {"velocity": {"source": "wheels"},
           "wheels": {"left": "left_wheel", "right": "right_wheel", "radius": G.wheel_radius, "track": G.track}}
 LAYOUTS = {
-    "twist-stamped": ({"layout": "twist_stamped"}, {"topics": {"odometry": "/cmd_vel"}}, 0.01),
+    "twist-stamped": ({"layout": "twist_stamped"}, {"topics": {"odometry": "/cmd_vel"}}, 0.002),
     # no header: stamped with the record time, 0.2-5 ms after publication (that lag is the error)
     "twist": ({"layout": "twist"}, {"topics": {"odometry": "/cmd_vel"}}, 0.5),
-    "wheels": ({"layout": "wheels"}, WHEELS, 0.01),
-    "wheels-without-velocity": ({"layout": "wheels", "joint_velocities": False}, WHEELS, 0.01),
-    "pan-own-topic": ({"pan": "own_topic"}, {"pan": {"topic": "/pan/joint_states"}}, 0.01),
-    "pan-among-others-no-velocity": ({"pan": "among_others", "joint_velocities": False}, {}, 0.01),
-    "pan-degrees-reversed": ({"pan_degrees": True, "pan_reversed": True}, {"pan": {"unit": "deg", "reversed": True}}, 0.01),
-    "pan-velocity": ({}, {"pan": {"rate": "velocity"}}, 0.01),
-    "raw-pixels": ({"features": "pixels_raw"}, {"features": {"layout": "image_px"}}, 0.01),
-    "normalized": ({"features": "normalized"}, {"features": {"layout": "camera_normalized"}}, 0.01),
+    "wheels": ({"layout": "wheels"}, WHEELS, 0.002),
+    "wheels-without-velocity": ({"layout": "wheels", "joint_velocities": False}, WHEELS, 0.002),
+    "pan-own-topic": ({"pan": "own_topic"}, {"pan": {"topic": "/pan/joint_states"}}, 0.002),
+    "pan-among-others-no-velocity": ({"pan": "among_others", "joint_velocities": False}, {}, 0.002),
+    "pan-degrees-reversed": ({"pan_degrees": True, "pan_reversed": True}, {"pan": {"unit": "deg", "reversed": True}}, 0.002),
+    "pan-velocity": ({}, {"pan": {"rate": "velocity"}}, 0.002),
+    "raw-pixels": ({"features": "pixels_raw"}, {"features": {"layout": "image_px"}}, 0.002),
+    "normalized": ({"features": "normalized"}, {"features": {"layout": "camera_normalized"}}, 0.002),
     "float32-mcap": ({"feature_dtype": "float32", "fmt": "mcap"}, {}, 0.05),
-    "odometry-poses": ({}, {"velocity": {"mean": "pose"}}, 0.01),
+    "odometry-poses": ({}, {"velocity": {"mean": "pose"}}, 0.002),
 }
 
 

@@ -72,10 +72,15 @@ def test_a_nan_velocity_sample_spoils_only_the_periods_that_reach_it():
     values = np.array([1.0, np.nan, 3.0, 5.0, 5.0])
     t = np.array([0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0])  # query times on sample times too
     got = align.period_means(ts, values, t)[:, 0]
-    assert np.isnan(got[:5]).all()  # every period whose interpolant meets t = 1 s
-    np.testing.assert_allclose(got[5:], [4.0, 5.0], rtol=1e-15)  # trapezoids of (3, 5) and (5, 5)
+    assert np.isnan(got[:6]).all()  # every period whose cubic (its slopes: one sample further) meets t = 1 s
+    assert abs(got[6] - 5.0) < 1e-14  # the plateau (5, 5): PCHIP's slope is 0 at both ends, no overshoot
+    # PCHIP by hand (Fritsch-Carlson): slopes d0 = 1 (end formula: (3 * 1 - 1) / 2), d1 = 1, d2 = 4/3 (harmonic
+    # mean of 1 and 2), d3 = 0 (the data turn flat), d4 = 0; a Hermite cubic's mean over [a, a + h] is
+    # (y_a + y_b) / 2 + h (d_a - d_b) / 12
     clean = align.period_means(ts, np.array([1.0, 2.0, 3.0, 5.0, 5.0]), t)[:, 0]
-    np.testing.assert_allclose(clean[1:], [1.25, 1.75, 2.25, 2.75, 4.0, 5.0], rtol=1e-15)
+    np.testing.assert_allclose(clean[1:3], [1.25, 1.75], rtol=1e-14)  # [0, 1] is the straight line
+    np.testing.assert_allclose((clean[3] + clean[4]) / 2, 2.5 + (1 - 4 / 3) / 12, rtol=1e-14)
+    np.testing.assert_allclose(clean[5:], [4.0 + (4 / 3) / 12, 5.0], rtol=1e-14)
 
 
 def test_a_nan_twist_in_the_bag_is_a_gap_of_its_periods_only(tmp_path):
@@ -263,3 +268,32 @@ def test_wrapped_wheel_angles_are_unwrapped(tmp_path):
                                                        "track": 0.4, "topic": "/wheels"})
     rec = read_log(_write(tmp_path / "b", out), cfg)
     np.testing.assert_allclose(rec.qdot[1:, :2], np.tile([0.2, 0.0], (rec.steps - 1, 1)), atol=1e-12)
+
+
+# --- the interpolant: exact on lines, third order on smooth inputs, never overshooting ----------------------
+
+def test_period_means_are_exact_on_lines_and_near_exact_on_smooth_signals():
+    """Against closed-form integrals: a line at uneven stamps is exact; a sine sampled near 50 Hz, averaged over
+    periods on an offset, is within 1e-5 in the median and 1e-4 at worst (near its extrema, where PCHIP's
+    slopes are limited); a linear interpolant's trapezoid errs by about h^2 f'' / 12 = 3e-4 there."""
+    rng = np.random.default_rng(0)
+    ts = np.cumsum(rng.uniform(0.015, 0.025, 400))
+    t = np.linspace(ts[3], ts[-4], 150) + 0.007
+    line = align.period_means(ts, 0.3 - 2.0 * ts, t)[1:, 0]
+    np.testing.assert_allclose(line, 0.3 - (t[1:] + t[:-1]), rtol=1e-12)
+    got = align.period_means(ts, np.sin(3 * ts), t)[1:, 0]
+    want = (np.cos(3 * t[:-1]) - np.cos(3 * t[1:])) / (3 * np.diff(t))
+    assert np.median(np.abs(got - want)) < 1e-5 and np.abs(got - want).max() < 1e-4
+    theta = align.interpolate(ts, np.sin(3 * ts), t)
+    # an angle's value: a linear interpolant errs by up to h^2 f'' / 8 = 7e-4 (h = 25 ms)
+    assert np.median(np.abs(theta - np.sin(3 * t))) < 3e-5 and np.abs(theta - np.sin(3 * t)).max() < 4e-4
+
+
+def test_a_velocity_that_stops_is_not_overshot():
+    """A robot at 0.3 m/s that stops at once: no period's mean leaves [0, 0.3], and once stopped it is 0."""
+    ts = np.arange(0.0, 2.0, 0.02)
+    v = np.where(ts < 1.0, 0.3, 0.0)
+    got = align.period_means(ts, v, np.arange(0.007, 1.99, 0.04))[1:, 0]
+    assert got.min() >= -1e-15 and got.max() <= 0.3 + 1e-15
+    np.testing.assert_allclose(got[-20:], 0.0, atol=1e-15)
+    np.testing.assert_allclose(got[:20], 0.3, rtol=1e-14)

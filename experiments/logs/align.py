@@ -5,13 +5,17 @@ features at 25 Hz on an offset, each jittered, some messages dropped). The estim
 period ``(t_(k-1), t_k]`` between two feature stamps with *one* velocity held, eq. (5), and the pan angle
 at the period's start. So each input is resampled, not picked:
 
-- an angle (the pan's ``theta``, a wheel's rotation, the odometry heading) is **interpolated** linearly at
-  the feature stamps, and a rate over the period is its increment divided by ``dt``;
+- an angle (the pan's ``theta``, a wheel's rotation, the odometry heading) is **interpolated** at the feature
+  stamps, and a rate over the period is its increment divided by ``dt``;
 - a velocity signal (an odometry twist, a joint velocity) is **averaged** over the period: the integral of
-  its piecewise-linear interpolant from ``t_(k-1)`` to ``t_k``, divided by ``dt``.
+  its interpolant from ``t_(k-1)`` to ``t_k``, divided by ``dt``.
 
-Both are exact for inputs linear in time between samples and second order otherwise; taking the last
-sample before each frame, as the first replay did, is first order and cost 370x in error on such a bag.
+The interpolant is the monotone cubic of scipy's ``PchipInterpolator``: exact for inputs linear in time,
+third order where they are smooth and monotone, and never outside the samples' range (a velocity that
+stops is not overshot, as a spline's would be). On the independent recorder's noise-free bags it gives
+``exact`` 0.00033 px median RMS, against 0.0037 px with linear interpolation (a not-a-knot spline:
+0.00029 px; the floor with the true mean velocities: 0.00014 px). Taking the last sample before each
+frame, as the first replay did, is first order and cost 370x in error on such a bag.
 That rule is right only for a log whose message at a stamp carries the mean over the period ending there
 (``visloss export``'s): :func:`stamped` keeps it for those (``velocity.mean = "stamped"``).
 A period that an input does not cover (it starts before the input's first sample or ends after its last)
@@ -25,44 +29,58 @@ from __future__ import annotations
 import numpy as np
 
 
+def _spoilt(ts: np.ndarray, bad: np.ndarray, lo_t: np.ndarray, hi_t: np.ndarray) -> np.ndarray:
+    """Per query interval ``[lo_t, hi_t]`` and column: True where a NaN sample lies within the samples bracketing
+    it, one further each side (a cubic's slopes there use them)."""
+    seen_bad = np.vstack([np.zeros((1, bad.shape[1]), dtype=int), np.cumsum(bad, axis=0)])  # among samples 0..j-1
+    lo = np.clip(np.searchsorted(ts, lo_t, side="right") - 2, 0, len(ts))
+    hi = np.clip(np.searchsorted(ts, hi_t, side="left") + 2, 0, len(ts))
+    return seen_bad[hi] - seen_bad[lo] > 0
+
+
+def _curve(ts: np.ndarray, values: np.ndarray):
+    """The monotone cubic (PCHIP) through each column's finite samples, or ``None`` for a column with fewer than
+    two: between samples it never leaves their range, so a velocity that stops is not overshot."""
+    from scipy.interpolate import PchipInterpolator
+
+    curves = []
+    for column in values.T:
+        ok = np.isfinite(column)
+        curves.append(PchipInterpolator(ts[ok], column[ok]) if ok.sum() >= 2 else None)
+    return curves
+
+
 def interpolate(ts: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """``values`` ``(M,)`` or ``(M, d)`` sampled at increasing ``ts`` ``(M,)``, linearly interpolated at ``t``;
-    NaN outside ``[ts[0], ts[-1]]`` (no extrapolation)."""
+    """``values`` ``(M,)`` or ``(M, d)`` sampled at increasing ``ts`` ``(M,)``, interpolated at ``t`` by a monotone
+    cubic (PCHIP); NaN outside ``[ts[0], ts[-1]]`` (no extrapolation) and near a NaN sample."""
     values = np.asarray(values, dtype=float)
     cols = values.reshape(values.shape[0], -1)
-    out = np.column_stack([np.interp(t, ts, c, left=np.nan, right=np.nan) for c in cols.T])
-    return out.reshape((np.size(t),) + values.shape[1:])
-
-
-def cumulative(ts: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """``int_(ts[0])^t x`` of the piecewise-linear interpolant ``x`` of ``values`` ``(M, d)`` at ``ts``; NaN
-    outside ``[ts[0], ts[-1]]``."""
-    values = np.asarray(values, dtype=float).reshape(len(ts), -1)
-    h = np.diff(ts)
-    at_samples = np.vstack([np.zeros(values.shape[1]), np.cumsum(0.5 * h[:, None] * (values[1:] + values[:-1]), axis=0)])
     t = np.asarray(t, dtype=float)
-    i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2)
-    tau = (t - ts[i])[:, None]
-    slope = (values[i + 1] - values[i]) / h[i][:, None]
-    out = at_samples[i] + values[i] * tau + 0.5 * slope * tau**2
-    out[(t < ts[0]) | (t > ts[-1])] = np.nan
-    return out
+    out = np.full((t.size, cols.shape[1]), np.nan)
+    inside = (t >= ts[0]) & (t <= ts[-1])
+    for j, curve in enumerate(_curve(ts, cols)):
+        if curve is not None:
+            out[inside, j] = curve(t[inside])
+    out[_spoilt(ts, ~np.isfinite(cols), t, t)] = np.nan
+    return out.reshape((t.size,) + values.shape[1:])
 
 
 def period_means(ts: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The mean of a velocity signal over each period ``(t[k-1], t[k]]``, ``(N, d)``; row 0 is NaN (no period
-    ends there) and so is a period the signal does not cover, or whose interpolant meets a NaN sample."""
+    """The mean of a velocity signal over each period ``(t[k-1], t[k]]``, ``(N, d)``: the integral of its monotone
+    cubic (PCHIP) over ``dt``. Row 0 is NaN (no period ends there), and so is a period the signal does not
+    cover, or whose cubic a NaN sample reaches."""
     values = np.asarray(values, dtype=float).reshape(len(ts), -1)
-    if len(ts) < 2:
-        return np.full((np.size(t), values.shape[1]), np.nan)
-    bad = ~np.isfinite(values)  # a NaN sample spoils the periods its interpolant reaches, not every later one
-    F = cumulative(ts, np.where(bad, 0.0, values), t)
-    out = np.full_like(F, np.nan)
-    out[1:] = (F[1:] - F[:-1]) / np.diff(t)[:, None]
-    seen_bad = np.vstack([np.zeros((1, bad.shape[1]), dtype=int), np.cumsum(bad, axis=0)])  # among samples 0..j-1
-    lo = np.clip(np.searchsorted(ts, t[:-1], side="right") - 1, 0, len(ts) - 1)  # the samples a period's mean uses
-    hi = np.clip(np.searchsorted(ts, t[1:], side="left"), 0, len(ts) - 1)
-    out[1:][seen_bad[hi + 1] - seen_bad[lo] > 0] = np.nan
+    t = np.asarray(t, dtype=float)
+    out = np.full((t.size, values.shape[1]), np.nan)
+    if len(ts) < 2 or t.size < 2:
+        return out
+    inside = (t >= ts[0]) & (t <= ts[-1])
+    for j, curve in enumerate(_curve(ts, values)):
+        if curve is not None:
+            F = np.full(t.size, np.nan)
+            F[inside] = curve.antiderivative()(t[inside])
+            out[1:, j] = np.diff(F) / np.diff(t)
+    out[1:][_spoilt(ts, ~np.isfinite(values), t[:-1], t[1:])] = np.nan
     return out
 
 
