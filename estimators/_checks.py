@@ -141,7 +141,7 @@ def check_inputs(psi, qdot, theta, dt, psi_values: bool = True):
         raise ValueError(f"psi must have shape (3n,) or (B, 3n) with n >= 1, got shape {psi.shape}")
     single = psi.ndim == 1
     psi2 = psi[None] if single else psi
-    B, n = psi2.shape[0], psi2.shape[1] // 3
+    B = psi2.shape[0]
     if B == 0:
         raise ValueError("psi must hold at least one sample, got shape (0, 3n)")
     if psi_values and not in_domain(psi2):

@@ -114,7 +114,7 @@ def run_group(group: str, spec: dict, config: dict, show: bool, keep: bool) -> d
             for name in survivors:
                 diff = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=work, env=env,
                                       capture_output=True, text=True).stdout
-                diffs[name] = "\n".join(l for l in diff.splitlines() if l[:1] in "+-" and l[:3] not in ("+++", "---"))
+                diffs[name] = "\n".join(line for line in diff.splitlines() if line[:1] in "+-" and line[:3] not in ("+++", "---"))
         killed = sum(v in KILLED for v in status.values())
         return {"group": group, "mutants": len(status), "killed": killed, "rate": killed / len(status),
                 "seconds": round(elapsed, 1), "survivors": {k: status[k] for k in survivors}, "diffs": diffs,

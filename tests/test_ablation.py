@@ -19,7 +19,7 @@ from estimators.base import EstimatorState
 from experiments import cli
 from experiments.sim import closed_loop, overrides, scenario as scenarios
 from experiments.sim.metrics import run_metrics
-from test_control_rules import DT, LOST, S_EST, S_STAR, Z_EST, controller, eq8_ref, sensors, state
+from test_control_rules import DT, LOST, S_EST, Z_EST, controller, eq8_ref, sensors, state
 
 NO_AVOID = dataclasses.replace(ControlParams(), avoid_collisions=False)
 NO_OCC = dataclasses.replace(ControlParams(), handle_occlusions=False)

@@ -150,7 +150,7 @@ def test_occluder_borders_within_a_pixel(case):
     s_true, _ = project(LM.points, pose, theta, GEO)
     assert meas.visible.all()
     cols = CAM.to_pixels(s_true)[:, 0]
-    gap = min(max(l - cols.max(), cols.min() - r, 0.0) for l, r in want)
+    gap = min(max(left - cols.max(), cols.min() - right, 0.0) for left, right in want)
     assert meas.d_occ == pytest.approx(gap, abs=1.0)
 
 

@@ -24,7 +24,7 @@ from experiments import cli
 from experiments.logs import config as configs, messages
 from experiments.logs.export import export_run
 from experiments.logs.reader import read_log
-from experiments.logs.replay import draw_windows, replay, replay_window
+from experiments.logs.replay import draw_windows, replay
 from experiments.sim import closed_loop, scenario as scenarios
 from experiments.sim.metrics import loss_windows
 from experiments.sim.runlog import RunLog

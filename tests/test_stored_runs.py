@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments import cli, provenance
+from experiments import cli
 from experiments.sim import scenario as scenarios
 from experiments.sim.runlog import RunLog
 from experiments.studies import compare
