@@ -7,13 +7,14 @@
 See :mod:`estimators.base` for the interface and how to add an estimator.
 """
 
-from estimators.base import DepthCrossingError, Estimator, EstimatorResultError, EstimatorState, Measurement
+from estimators.base import Capabilities, DepthCrossingError, Estimator, EstimatorResultError, EstimatorState, Measurement
 from estimators.registry import (
-    ENTRY_POINT_GROUP, EstimatorSpec, PluginWarning, create, declared_properties, get, names, register, reload_plugins,
+    ENTRY_POINT_GROUP, EstimatorSpec, PluginWarning, capabilities, create, declared_properties, get, names, register, reload_plugins,
     spec, unregister,
 )
 
 __all__ = [
+    "Capabilities",
     "ENTRY_POINT_GROUP",
     "DepthCrossingError",
     "Estimator",
@@ -22,6 +23,7 @@ __all__ = [
     "EstimatorState",
     "Measurement",
     "PluginWarning",
+    "capabilities",
     "create",
     "declared_properties",
     "get",

@@ -99,6 +99,27 @@ class Measurement:
 
 
 @dataclass(frozen=True)
+class Capabilities:
+    """What an estimator is, as typed data (read by attribute, never by a string key): its ``order`` (``None``:
+    exact or adaptive), whether it is ``exact``, ``batched`` (a leading batch axis in one call),
+    ``differentiable`` (through JAX), whether it ``provides_covariance`` (a filter), is a comparison
+    ``baseline`` that does not reconstruct the motion, and ``learns_depth`` (its updates estimate depths)."""
+
+    order: int | None = None
+    exact: bool = False
+    batched: bool = True
+    differentiable: bool = False
+    provides_covariance: bool = False
+    baseline: bool = False
+    learns_depth: bool = False
+
+    @classmethod
+    def of(cls, properties) -> "Capabilities":
+        """The capabilities in a :meth:`Estimator.properties` mapping (its ``name`` aside)."""
+        return cls(**{f: properties[f] for f in cls.__dataclass_fields__ if f in properties})
+
+
+@dataclass(frozen=True)
 class EstimatorState:
     """Estimate of ``psi`` (``(3n,)``), its covariance if the estimator has one, and any memory."""
 

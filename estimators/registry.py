@@ -83,6 +83,13 @@ class EstimatorSpec:
     factory: Callable[..., Any]
     properties: Mapping[str, Any] = field(default_factory=dict)
 
+    @property
+    def capabilities(self):
+        """:class:`estimators.base.Capabilities` of the properties, typed."""
+        from estimators.base import Capabilities
+
+        return Capabilities.of(self.properties)
+
     def create(self, **options):
         """The estimator, built with ``options``."""
         return self.factory(**options)
@@ -219,6 +226,14 @@ def declared_properties(name: str) -> dict[str, Any]:
 
         return {**Estimator.properties(), "name": name, **_BUILTIN_PROPERTIES[name]}
     return dict(spec(name).properties)
+
+
+def capabilities(name: str):
+    """:class:`estimators.base.Capabilities` of ``name``, as :func:`declared_properties` reads them (no built-in's
+    module imported)."""
+    from estimators.base import Capabilities
+
+    return Capabilities.of(declared_properties(name))
 
 
 def create(name_or_estimator, **options):

@@ -305,7 +305,8 @@ def estimators_command(args) -> int:
 
     for name in estimators.names():
         props = estimators.declared_properties(name)  # no backend imported: the list comes at once
-        flags = [k for k in ("batched", "differentiable", "provides_covariance", "learns_depth") if props[k]]
+        caps = estimators.Capabilities.of(props)
+        flags = [k for k in ("batched", "differentiable", "provides_covariance", "learns_depth") if getattr(caps, k)]
         print(f"{name:<10} order={order_label(props):<9} {' '.join(flags)}")
     return 0
 

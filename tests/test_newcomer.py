@@ -27,6 +27,38 @@ def test_declared_properties_of_each_builtin_are_its_class_properties(name):
     assert estimators.declared_properties(name) == estimators.get(name).properties() == estimators.spec(name).properties
 
 
+@pytest.mark.parametrize("name", sorted(registry._BUILTIN_PROPERTIES))
+def test_capabilities_are_typed_and_those_of_the_class(name):
+    if name not in estimators.names():
+        pytest.skip(f"{name} needs an extra that is not installed")
+    caps = estimators.capabilities(name)
+    cls = estimators.get(name)
+    assert caps == estimators.spec(name).capabilities
+    assert (caps.order, caps.exact, caps.batched, caps.differentiable, caps.provides_covariance, caps.baseline,
+            caps.learns_depth) == (cls.order, cls.exact, cls.batched, cls.differentiable, cls.provides_covariance,
+                                   cls.baseline, cls.learns_depth)
+    assert all(isinstance(getattr(caps, f), bool) for f in ("exact", "batched", "differentiable",
+                                                             "provides_covariance", "baseline", "learns_depth"))
+
+
+def test_a_plugin_filter_is_a_depth_learner_by_its_capabilities_not_its_name(monkeypatch):
+    """The depth study read `name in ("ekf", "ukf")`: a plugin filter that learns depth was treated as not."""
+    from estimators.ekf import EKFEstimator
+    from experiments.studies import depth as depth_study
+
+    class MyFilter(EKFEstimator):
+        name = "my-filter"
+
+    monkeypatch.setitem(registry._registry, "my-filter", MyFilter)
+    assert estimators.capabilities("my-filter").learns_depth
+    seen = []
+    monkeypatch.setattr(depth_study, "convergence_time", lambda log: seen.append(log.estimator) or 0.0)
+    base = depth_study.scenarios.load("paper-sim").source
+    depth_study.depth_rows({**base, "max_steps": 5}, 3.0, ["my-filter", "exact"], 554.0)
+    # oracle and fixed: only the learner's convergence is measured; ekf: every estimator's
+    assert seen.count("my-filter") == 3 and seen.count("exact") == 1
+
+
 def test_declared_properties_follow_a_registration(monkeypatch):
     from estimators.runge_kutta import RK4Estimator
 

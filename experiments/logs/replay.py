@@ -79,7 +79,7 @@ def create(name: str, cfg: dict, rec: Recording):
     ``provides_covariance``), the noise of ``[filter]`` at the log's pixel scale."""
     geometry, f = _geometry(cfg)
     options = {"geometry": geometry, "f": f}
-    if _estimators.declared_properties(name)["provides_covariance"]:
+    if _estimators.capabilities(name).provides_covariance:
         options.update(feature_noise_px=cfg["filter"]["feature_noise_px"], pixels_per_unit=rec.pixels_per_unit)
         if "velocity_noise_std" in cfg["filter"]:
             options["velocity_noise_std"] = tuple(cfg["filter"]["velocity_noise_std"])
@@ -128,7 +128,7 @@ def run_log(rec: Recording, name: str, cfg: dict, windows: list[tuple[int, int]]
     depth = cfg["depth"].get("value") if cfg["depth"]["source"] == "fixed" else None
     # a filter that learns depth starts from a fixed guess and is not handed it again (as the closed loop's
     # depth source does): a guess is no measurement; a logged depth channel is one, and every estimator gets it
-    updates_depth = depth is None or not _estimators.declared_properties(name)["learns_depth"]
+    updates_depth = depth is None or not _estimators.capabilities(name).learns_depth
     starts: dict[int, list[tuple[int, int]]] = {}
     for i, (a, L) in enumerate(windows):
         starts.setdefault(a, []).append((i, L))
@@ -238,7 +238,7 @@ def convention_checks(rec: Recording, cfg: dict, rows: list[dict], horizon: int 
     Judged only where holding errs by 2 px or more (a robot at rest tells nothing)."""
     px = rec.pixels_per_unit
     out = []
-    scored = [r for r in rows if r["status"] == "ok" and not _estimators.declared_properties(r["estimator"])["baseline"]]
+    scored = [r for r in rows if r["status"] == "ok" and not _estimators.capabilities(r["estimator"]).baseline]
     by_window: dict[int, list[dict]] = {}
     for r in scored:
         by_window.setdefault(r["window"], []).append(r)

@@ -23,8 +23,9 @@ def create_estimator(scenario, name: str, **options):
     spec = _estimators.spec(name)
     model, f_model = scenario.model_geometry()
     defaults = {"geometry": model, "f": f_model}
-    if spec["provides_covariance"]:
+    caps = spec.capabilities
+    if caps.provides_covariance:
         defaults.update(filter_options(scenario))
-    if scenario.depth == "ekf" and spec["learns_depth"]:
+    if scenario.depth == "ekf" and caps.learns_depth:
         defaults["depth_guess"] = scenario.depth_guess
     return spec.create(**{**defaults, **options})

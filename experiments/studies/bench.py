@@ -48,7 +48,7 @@ def batch_for(est, batch: int, slow_batch: int) -> int:
     """The batch an estimator is timed on: ``batch``, or ``min(batch, slow_batch)`` for one that declares
     ``batched = False`` (it loops over samples in Python: per-sample cost does not depend on B). Decided by
     the declared property, never by a timing, so the table's B is the batch that was timed."""
-    return batch if est.properties()["batched"] else min(batch, slow_batch)
+    return batch if est.batched else min(batch, slow_batch)
 
 
 def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None, slow_batch: int = 2000,
@@ -80,7 +80,7 @@ def run(batch: int = 100_000, seed: int = 0, names: list[str] | None = None, slo
         single = provenance.median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=20)
         repeat = max(1, min(2000, int(0.05 / single)))
         single = provenance.median_time(lambda: est.propagate(psi, qdot, theta, DT), repeat=repeat)
-        warm = B if est.properties()["batched"] else 1  # XLA compiles per shape
+        warm = B if est.batched else 1  # XLA compiles per shape
         est.propagate(P[:warm], Q[:warm], TH[:warm], DT)  # compilation (XLA, numba's cache) is not timed
         times = [provenance.median_time(lambda: est.propagate(P[:B], Q[:B], TH[:B], DT), repeat=1, rounds=1)
                  for _ in range(5 if B >= 10_000 else 3)]

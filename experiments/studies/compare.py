@@ -244,7 +244,7 @@ def runs(jobs: list, out: Path, workers: int | None = None, start_pool=None, dam
     # task handed out last leaves the other processes idle at the end
     n = pool_size(workers, len(new))
     groups = list(tasks.values()) if len(tasks) >= n else [[job] for job in new]
-    groups.sort(key=lambda group: not _estimators.spec(group[0][2]).properties.get("provides_covariance", False))
+    groups.sort(key=lambda group: not _estimators.capabilities(group[0][2]).provides_covariance)
     if n == 1:
         for job in new:
             yield *_new_run_job(job), False

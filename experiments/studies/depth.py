@@ -57,7 +57,7 @@ def depth_rows(base: dict, guess: float, names: list[str], px: float):
             log = closed_loop.run(sc, name)
             logs[(depth, name)] = log
             m = run_metrics(log, sc)
-            learnt = depth == "ekf" or name in ("ekf", "ukf")
+            learnt = depth == "ekf" or _estimators.capabilities(name).learns_depth  # a plugin filter too
             rows.append({"depth": depth, "estimator": name, **first_loss_errors(log, px),
                          "depth_convergence_s": convergence_time(log) if learnt else math.nan,
                          "success": m["success"], "aborted": m["aborted"], "steps": m["steps"],

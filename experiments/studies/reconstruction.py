@@ -105,7 +105,7 @@ def sources_study(out: Path, names=None, quick: bool = False, progress: bool = T
     draws = draws or (4 if quick else 16)
     sc, motion = _exp_like_motion(duration)
     variants = source_variants(sc)
-    names = [n for n in _names(names) if not _estimators.spec(n)["baseline"]] if names is None else names
+    names = [n for n in _names(names) if not _estimators.capabilities(n).baseline] if names is None else names
     rows = []
     for name in _progress(names, "study sources", progress):
         for label, src in variants.items():
