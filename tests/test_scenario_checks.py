@@ -918,3 +918,48 @@ def test_the_magnitude_bound_is_inclusive_signed_and_names_the_field():
     with pytest.raises(ScenarioError, match=r"^start\.pose\[2\] must be a finite number, got inf"):
         vector("start.pose", [0.0, 0.0, math.inf], 3)
     np.testing.assert_array_equal(vector("start.pose", [1, -1e6, 0.5], 3), [1.0, -1e6, 0.5])
+
+
+
+def _with_marker(**changes) -> dict:
+    """exp-like (its landmark a 2 x 2 grid, 0.3 m a side) with an ArUco marker for landmark, and ``changes``."""
+    from experiments.sim import overrides
+
+    data = copy.deepcopy(scenarios.load("exp-like").source)
+    data["landmark"]["marker"] = {"dictionary": "DICT_4X4_50", "id": 0}
+    for key, value in changes.items():
+        overrides.set_path(data, key, value)
+    return data
+
+
+@pytest.mark.parametrize("changes, pattern", [
+    ({"landmark.marker.colour": 1}, r"^\[landmark\.marker\] has no field 'colour'; valid fields: dictionary, id$"),
+    ({"landmark.marker.dictionary": "DICT_9X9"},
+     r"^\[landmark\.marker\]: dictionary must be one of OpenCV's DICT_4X4_50, .*got dictionary = 'DICT_9X9'"),
+    ({"landmark.marker.id": 50}, r"^\[landmark\.marker\]: id must be an integer in \[0, 50\)"),
+    ({"landmark.marker.id": "zero"}, r"^landmark\.marker\.id must be an integer, got"),
+    ({"landmark.rows": 3}, r"landmark\.rows and landmark\.cols must be 2, got rows = 3, cols = 2"),
+    ({"landmark.cols": 1}, r"landmark\.rows and landmark\.cols must be 2, got rows = 2, cols = 1"),
+    ({"landmark.height": 0.2}, r"landmark\.width and landmark\.height are the marker's side.*width = 0.3, height = 0.2"),
+])
+def test_a_marker_landmark_is_checked_by_field(changes, pattern):
+    """The [landmark.marker] checks (tests/test_images.py has them too, with OpenCV; these need none)."""
+    with pytest.raises(ScenarioError, match=pattern):
+        scenarios.from_dict(_with_marker(**changes))
+
+
+def test_a_marker_landmark_is_its_four_corners():
+    sc = scenarios.from_dict(_with_marker(**{"landmark.marker.id": 7}))
+    assert sc.landmark.marker.id == 7 and sc.landmark.marker.dictionary == "DICT_4X4_50"
+    assert sc.landmark.marker.size == 0.3 and sc.landmark.n == 4
+    pts = sc.landmark.points
+    # a square of side 0.3 m on the vertical plane through the centre (its normal along -x): x constant
+    np.testing.assert_allclose(pts[:, 0], 5.0, atol=1e-12)
+    sides = np.linalg.norm(np.diff(np.vstack([pts, pts[:1]]), axis=0), axis=1)
+    np.testing.assert_allclose(sides, 0.3, rtol=1e-12)
+    np.testing.assert_allclose(pts.mean(axis=0), [5.0, 0.6, 0.55], atol=1e-12)
+    assert pts[0, 2] > pts[3, 2] and pts[1, 2] > pts[2, 2]  # top-left, top-right above bottom-right, bottom-left
+    data = _with_marker()
+    data["landmark"] = {"points": [[5.0, 0.6, 0.5]], "marker": {"id": 0}}
+    with pytest.raises(ScenarioError, match=r"needs the grid form of \[landmark\]"):
+        scenarios.from_dict(data)
