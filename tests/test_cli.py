@@ -68,7 +68,6 @@ def test_run_writes_log_metrics_and_figures(tmp_path, capsys):
         assert (out / name).is_file(), name
 
 
-@pytest.mark.slow
 def test_sensitivity_quick(tmp_path):
     out = tmp_path / "s"
     assert cli.main(["sensitivity", "--quick", "--out", str(out)]) == 0

@@ -14,7 +14,6 @@ import pytest
 from experiments import cli
 
 from experiments.studies import compare, reconstruction as studies
-pytestmark = pytest.mark.slow
 
 ROW_KEYS = {"scenario", "estimator", "max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m",
             "rms_z_error_m", "drift_px_per_s", "us_per_step", "success", "final_feature_error_px",

@@ -276,7 +276,6 @@ def test_bad_filter_options_are_named(options, name):
         estimators.create("ekf", **options)
 
 
-@pytest.mark.slow
 def test_consistency_closed_loop_exp_like_reduced():
     """The acceptance check of the depth study in a reduced size: 8 seeded closed-loop exp-like runs, depth
     learnt from 1.5 x the true start depth (hand occlusion, encoder delay and drift, period jitter).
@@ -383,7 +382,6 @@ def test_ukf_update_of_a_recorded_ill_conditioned_prior_stays_positive_definite(
     assert _spd(joseph_update(P, K, idx, R))
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", FILTERS)
 def test_covariance_stays_symmetric_positive_definite_over_a_run(name):
     """Every covariance a filter hands the controller over exp-like (depth learnt, hand occlusion) is
@@ -395,7 +393,6 @@ def test_covariance_stays_symmetric_positive_definite_over_a_run(name):
     assert all(_spd(P) for P in run.cov)
 
 
-@pytest.mark.slow
 def test_depth_study_command_reduced(tmp_path):
     """``visloss study depth --quick`` writes its data and figure; the EKF learns depth before the loss
     and, starting the loss from it, the closed form does far better than from the fixed guess."""

@@ -10,7 +10,6 @@ from experiments.sim import metrics
 from experiments import cli
 
 from experiments.sim import closed_loop, scenario as scenarios
-pytestmark = pytest.mark.slow
 
 
 def test_paper_sim_on_images_succeeds_without_collision():

@@ -13,7 +13,6 @@ pytest.importorskip("distributed")
 from dask.distributed import Client, LocalCluster  # noqa: E402
 
 from experiments.studies import sweep
-pytestmark = pytest.mark.slow
 
 SPEC = {
     "name": "small",
