@@ -48,8 +48,17 @@ SLOW = {
 }
 
 
+#: slow tests that check one rule, not a whole study: they still run against mutants (tests/mutation.py)
+MUTANTS = {
+    "test_sweep_integrity.py::test_the_report_reads_the_scenario_as_run",
+    "test_sweep_integrity.py::test_another_spec_in_the_same_folder_leaves_no_stale_report",
+}
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         key = f"{item.path.name}::{item.originalname}"
         if key in SLOW:
             item.add_marker(pytest.mark.slow)
+        if key in MUTANTS:
+            item.add_marker(pytest.mark.mutants)

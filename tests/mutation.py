@@ -65,8 +65,9 @@ def prepare(group: str, spec: dict, config: dict, work: Path) -> None:
         f"source_paths = {toml_list(PACKAGES)}",
         f"only_mutate = {toml_list(spec['files'])}",
         f"pytest_add_cli_args_test_selection = {toml_list(tests)}",
-        # slow studies would catch a mutant by a changed path, not by a check: they never run here
-        f"pytest_add_cli_args = {toml_list(['-m', 'not slow', '-p', 'no:cacheprovider'])}",
+        # slow studies would catch a mutant by a changed path, not by a check: they never run here, but a
+        # slow test that checks one rule does (marked mutants, tests/conftest.py)
+        f"pytest_add_cli_args = {toml_list(['-m', 'not slow or mutants', '-p', 'no:cacheprovider'])}",
         f"do_not_mutate_patterns = {toml_list(config.get('do_not_mutate_patterns', []))}",
         "",
     ])
