@@ -33,6 +33,11 @@ def _cases():
         yield key, sc, est
 
 
+def _equal(a: np.ndarray, b: np.ndarray) -> bool:
+    nan = a.dtype.kind in "fc" and b.dtype.kind in "fc"
+    return np.array_equal(a, b, equal_nan=nan)
+
+
 def main(argv: list[str]) -> int:
     mode, out = argv[0], Path(argv[1])
     out.mkdir(parents=True, exist_ok=True)
@@ -48,7 +53,7 @@ def main(argv: list[str]) -> int:
             continue
         with np.load(path) as ref:
             diff = sorted(set(ref.files) ^ set(arrays)) + [k for k in ref.files if k in arrays
-                                                            and not np.array_equal(ref[k], arrays[k], equal_nan=True)]
+                                                            and not _equal(ref[k], arrays[k])]
         bad += bool(diff)
         print(f"{'DIFFERS' if diff else 'same   '} {key}: {arrays['t'].size} steps {' '.join(diff)}")
     return int(bad > 0)
