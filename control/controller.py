@@ -25,7 +25,7 @@ from control.avoidance import (
 from control.risk import Envelopes, HeldRisk, hold_and_release, mu_coll as mu_coll_raw, mu_occ as mu_occ_raw
 from control.visual_servoing import blend_visual_servoing, desired_interaction_pinv, visual_servoing_velocity
 from estimators.base import EstimatorState, Measurement
-from robot._checks import reject_boolean_fields, require_positive_fields
+from robot.checks import reject_boolean_fields, require_positive_fields
 from robot.geometry import RobotGeometry
 
 

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from robot._checks import reject_boolean_fields
+from robot.checks import reject_boolean_fields
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import re
 
 import numpy as np
 
-from robot._checks import number, reject_boolean
+from robot.checks import number, reject_boolean
 from robot.geometry import RobotGeometry
 
 

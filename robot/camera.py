@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot._checks import reject_boolean_fields, require_finite
+from robot.checks import reject_boolean_fields, require_finite
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot._checks import number, reject_boolean_fields
+from robot.checks import number, reject_boolean_fields
 
 #: OpenCV's predefined dictionaries: name -> (data cells a side, number of markers).
 DICTIONARIES = {

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from robot._checks import require_finite
+from robot.checks import require_finite
 
 
 def sinc(u):

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot._checks import require_finite, require_positive
+from robot.checks import require_finite, require_positive
 from robot.fiducial import Marker
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
 from robot.kinematics import move

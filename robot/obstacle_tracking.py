@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot._checks import reject_boolean_fields
+from robot.checks import reject_boolean_fields
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from experiments import cli
 from experiments.logs.export import export_run
 from experiments.sim import closed_loop, scenario as scenarios, toml_values
 from experiments.sim.scenario import ScenarioWarning
-from robot import _checks as robot_checks
+from robot import checks as robot_checks
 from robot.landmark import Landmark
 
 ROOT = Path(__file__).resolve().parents[1]

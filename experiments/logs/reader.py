@@ -27,7 +27,7 @@ import numpy as np
 from experiments.logs import align
 from experiments.logs.bag import Streams, read_bag
 from experiments.logs.config import LogError
-from robot._checks import number
+from robot.checks import number
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ from experiments import provenance
 from experiments.logs import config as configs
 from experiments.logs.reader import Recording, read_log
 from experiments.sim.metrics import loss_windows
-from robot._checks import number
+from robot.checks import number
 from robot.geometry import RobotGeometry
 
 ROW_KEYS = ("window", "start_step", "length_steps", "estimator", "status", "max_s_error_px", "rms_s_error_px",

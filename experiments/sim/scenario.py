@@ -43,7 +43,7 @@ import numpy as np
 
 from control.controller import ControlParams
 from control.risk import Envelopes
-from robot._checks import number
+from robot.checks import number
 from robot.camera import PinholeCamera
 from robot.fiducial import Marker
 from robot.sim.encoders import EncoderModel

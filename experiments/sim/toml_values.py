@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from robot._checks import number
+from robot.checks import number
 
 #: No number of a scenario comes near this in its unit (m, s, px, rad, gains): 1e6 m is a world of 1000 km,
 #: 1e6 s a period of 11 days. A value beyond it is a typo or a probe, and let in it surfaces far from its

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot._checks import reject_boolean_fields, require_positive_fields
+from robot.checks import reject_boolean_fields, require_positive_fields
 from robot.kinematics import move
 
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot._checks import reject_boolean_fields
+from robot.checks import reject_boolean_fields
 from robot.obstacle_tracking import TrackerParams
 from robot.sim.world import World, cone_ranges
 

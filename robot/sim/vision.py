@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot._checks import reject_boolean_fields
+from robot.checks import reject_boolean_fields
 
 from robot.camera import PinholeCamera
 from robot.geometry import RobotGeometry

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot._checks import reject_boolean_fields, require_finite
+from robot.checks import reject_boolean_fields, require_finite
 
 
 def _frozen(*values) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Input checks shared by the robot model: errors name the parameter and the bad value."""
+"""Input checks shared by the packages (the robot model, the estimators, the controller, the scenario readers): errors name the parameter and the bad value."""
 
 from __future__ import annotations
 
