@@ -3,9 +3,9 @@
 The rules (README, "Layout"): imports point ``experiments -> control -> estimators -> robot`` and
 never back; ``estimators`` and ``control`` use only the model part of ``robot`` (not ``robot.sim``);
 no import cycle between modules, function-level imports included; no module imports another
-module's private name (a helper two modules share is a public name of a private module, such as
-``estimators/_checks.py``); at most four modules at the top of ``experiments/``; no module over
-450 lines and no function over 60.
+module's private name, and a private module (``estimators/_checks.py``) serves only its own package; at most four modules at the top of ``experiments/``; no module over
+450 lines and no function over 60. Each rule is a function of parsed source, shown to fire on a planted
+violation.
 """
 
 from __future__ import annotations
@@ -47,21 +47,24 @@ def _resolve(module: str, node: ast.ImportFrom, is_package: bool) -> str:
     return ".".join(base + ([node.module] if node.module else []))
 
 
-def imports(module: str) -> list[tuple[str, str | None, int]]:
-    """``(imported module, imported name or None, line)`` for every import statement, at any depth."""
-    path = MODULES[module]
-    tree = ast.parse(path.read_text())
+def parse_imports(module: str, text: str, is_package: bool = False) -> list[tuple[str, str | None, int]]:
+    """``(imported module, imported name or None, line)`` for every import statement of ``text``, at any depth."""
     out = []
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(text)):
         if isinstance(node, ast.Import):
             out += [(a.name, None, node.lineno) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
-            target = _resolve(module, node, path.name == "__init__.py")
+            target = _resolve(module, node, is_package)
             for a in node.names:
                 sub = f"{target}.{a.name}"
                 # `from pkg import module` imports a module, not a name
                 out.append((sub, None, node.lineno) if sub in MODULES else (target, a.name, node.lineno))
     return [(m, n, line) for m, n, line in out if m.split(".")[0] in PACKAGES]
+
+
+def imports(module: str) -> list[tuple[str, str | None, int]]:
+    path = MODULES[module]
+    return parse_imports(module, path.read_text(), path.name == "__init__.py")
 
 
 def _owner(name: str) -> str:
@@ -73,6 +76,67 @@ def _owner(name: str) -> str:
     return parts[0]
 
 
+def direction_violations(module: str, imps) -> list:
+    pkg = module.split(".")[0]
+    return [(m, line) for m, _, line in imps if m.split(".")[0] not in ALLOWED[pkg] | {pkg}]
+
+
+def simulator_violations(module: str, imps) -> list:
+    if module.split(".")[0] not in ("estimators", "control"):
+        return []
+    return [(m, line) for m, _, line in imps if m == "robot.sim" or m.startswith("robot.sim.")]
+
+
+def _private(part: str) -> bool:
+    return part.startswith("_") and not part.startswith("__")
+
+
+def privacy_violations(module: str, imps) -> list:
+    """A private name imported from another module, or a private module imported from outside its package
+    (``robot/_x.py`` may serve ``robot.*``, not ``control.*``)."""
+    bad = [(m, n, line) for m, n, line in imps if n is not None and _private(n) and _owner(m) != module]
+    for m, n, line in imps:
+        parts = m.split(".") + ([n] if n is not None and f"{m}.{n}" in MODULES else [])
+        for i, part in enumerate(parts[1:], start=1):
+            if _private(part) and not module.startswith(".".join(parts[:i]) + "."):
+                bad.append((m, n, line))
+                break
+    return bad
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    state, stack, found = {}, [], []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for t in sorted(graph.get(m, ())):
+            if t not in graph:
+                continue
+            if state.get(t) == 1:
+                found.append(stack[stack.index(t):] + [t])
+            elif t not in state:
+                visit(t)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m)
+    return found
+
+
+def size_violations(text: str) -> list:
+    lines = text.count("\n")
+    bad = [("module", 0, lines)] if lines > MAX_MODULE_LINES else []
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            size = node.end_lineno - node.lineno + 1
+            if size > MAX_FUNCTION_LINES:
+                bad.append((node.name, node.lineno, size))
+    return bad
+
+
 def test_the_checker_sees_the_packages():
     assert {"robot", "estimators", "control", "experiments", "estimators.base", "control.controller"} <= set(MODULES)
     assert any(n == "estimators.base" for n, _, _ in imports("estimators.exact"))
@@ -80,51 +144,32 @@ def test_the_checker_sees_the_packages():
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_imports_point_one_way(module):
-    pkg = module.split(".")[0]
-    bad = [(m, line) for m, _, line in imports(module) if m.split(".")[0] not in ALLOWED[pkg] | {pkg}]
+    bad = direction_violations(module, imports(module))
     assert not bad, f"{module} imports against the direction experiments -> control -> estimators -> robot: {bad}"
 
 
 @pytest.mark.parametrize("module", sorted(m for m in MODULES if m.split(".")[0] in ("estimators", "control")))
 def test_estimators_and_control_use_only_the_model(module):
-    bad = [(m, line) for m, _, line in imports(module) if m == "robot.sim" or m.startswith("robot.sim.")]
+    bad = simulator_violations(module, imports(module))
     assert not bad, f"{module} imports the simulator: {bad}"
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_no_private_name_from_another_module(module):
-    bad = [(m, n, line) for m, n, line in imports(module)
-           if n is not None and n.startswith("_") and not n.startswith("__") and _owner(m) != module]
-    bad += [(m, None, line) for m, _, line in imports(module)
-            if any(p.startswith("_") and not p.startswith("__") for p in m.split(".")[1:])
-            and _owner(m) == m and m not in MODULES]
+    bad = privacy_violations(module, imports(module))
     assert not bad, f"{module} imports private names of other modules: {bad}"
 
 
-def test_no_import_cycles():
+def _graph() -> dict[str, set[str]]:
     graph = {m: {_owner(t) for t, _, _ in imports(m)} - {m} for m in MODULES}
     # a package's __init__ re-exporting its modules is not a cycle of the code: drop edges into packages' inits
-    graph = {m: {t for t in ts if not (MODULES[t].name == "__init__.py" and m.startswith(t + "."))}
-             for m, ts in graph.items()}
-    state, stack, cycles = {}, [], []
+    return {m: {t for t in ts if t in MODULES and not (MODULES[t].name == "__init__.py" and m.startswith(t + "."))}
+            for m, ts in graph.items()}
 
-    def visit(m):
-        state[m] = 1
-        stack.append(m)
-        for t in sorted(graph.get(m, ())):
-            if t not in MODULES:
-                continue
-            if state.get(t) == 1:
-                cycles.append(stack[stack.index(t):] + [t])
-            elif t not in state:
-                visit(t)
-        stack.pop()
-        state[m] = 2
 
-    for m in sorted(MODULES):
-        if m not in state:
-            visit(m)
-    assert not cycles, f"import cycles: {cycles}"
+def test_no_import_cycles():
+    found = cycles(_graph())
+    assert not found, f"import cycles: {found}"
 
 
 def test_experiments_top_level_is_small():
@@ -134,13 +179,60 @@ def test_experiments_top_level_is_small():
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_module_and_function_sizes(module):
-    text = MODULES[module].read_text()
-    lines = text.count("\n")
-    assert lines <= MAX_MODULE_LINES, f"{module} has {lines} lines (at most {MAX_MODULE_LINES})"
-    long = []
-    for node in ast.walk(ast.parse(text)):
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            size = node.end_lineno - node.lineno + 1
-            if size > MAX_FUNCTION_LINES:
-                long.append((node.name, node.lineno, size))
-    assert not long, f"{module}: functions over {MAX_FUNCTION_LINES} lines: {long}"
+    bad = size_violations(MODULES[module].read_text())
+    assert not bad, f"{module}: over {MAX_MODULE_LINES} lines or functions over {MAX_FUNCTION_LINES}: {bad}"
+
+
+# Each rule fires on a planted violation: a checker that cannot fail checks nothing.
+
+@pytest.mark.parametrize("module, source", [
+    ("robot.kinematics", "from estimators.base import Estimator"),
+    ("estimators.exact", "import control.controller"),
+    ("control.risk", "from experiments.sim import scenario"),
+    ("robot.sim.world", "def f():\n    from control.controller import ControlParams"),
+])
+def test_planted_backward_import_is_caught(module, source):
+    assert direction_violations(module, parse_imports(module, source))
+
+
+@pytest.mark.parametrize("module, source", [
+    ("estimators.exact", "from robot.sim.world import World"),
+    ("control.controller", "import robot.sim"),
+    ("control.risk", "from robot.sim import sonar"),
+])
+def test_planted_simulator_import_is_caught(module, source):
+    assert simulator_violations(module, parse_imports(module, source))
+    assert not simulator_violations("experiments.sim.closed_loop", parse_imports("experiments.sim.closed_loop", source))
+
+
+@pytest.mark.parametrize("module, source", [
+    ("control.controller", "from estimators.exact import _apply_map"),
+    ("control.controller", "from estimators._checks import scalar"),  # a private module across packages
+    ("control.controller", "from estimators import _checks"),
+    ("control.controller", "import estimators._checks"),
+    ("control.risk", "from robot._checks import number"),  # what control/ did until robot.checks was public
+    ("experiments.sim.scenario", "from experiments.studies._output import out_dir"),  # outside its package
+])
+def test_planted_private_import_is_caught(module, source):
+    assert privacy_violations(module, parse_imports(module, source))
+
+
+@pytest.mark.parametrize("module, source", [
+    ("estimators.exact", "from estimators._checks import scalar"),  # a private module serves its package
+    ("experiments.studies.compare", "from experiments.studies._output import out_dir"),
+    ("estimators.exact", "from robot.checks import number"),
+])
+def test_allowed_imports_pass_the_privacy_rule(module, source):
+    assert not privacy_violations(module, parse_imports(module, source))
+
+
+def test_planted_cycle_is_caught():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == [["a", "b", "c", "a"]]
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": set()}) == []
+
+
+def test_planted_long_function_and_module_are_caught():
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    assert size_violations(f"def f():\n{body}\n") == [("f", 1, MAX_FUNCTION_LINES + 1)]
+    assert size_violations("x = 1\n" * (MAX_MODULE_LINES + 1))[0][0] == "module"
+    assert not size_violations("def f():\n    return 1\n")
