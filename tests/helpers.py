@@ -22,6 +22,7 @@ from scipy.integrate import solve_ivp
 
 import estimators
 import robot
+from experiments.studies.cases import SINGULAR_INPUTS, relative_error
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
 
 SEED = 20080922  # IROS 2008
@@ -74,20 +75,11 @@ def random_batch(rng: np.random.Generator, B: int, n: int):
 
 
 def _singular_qdots():
-    """qdot at and 1e-6, 1e-9, 1e-12 away from each singular input of the printed eq. (6)."""
-    out = []
+    """qdot at and 1e-6, 1e-9, 1e-12 away from each singular input of the printed eq. (6)
+    (:data:`experiments.studies.cases.SINGULAR_INPUTS`), with the signs mirrored and a few exact zeros."""
+    out = list(SINGULAR_INPUTS.values())
     for d in (0.0, 1e-6, 1e-9, 1e-12):
-        out += [
-            (0.3, d, 0.2),  # omega = 0: straight line, v/omega terms are 0/0
-            (0.3, -d, -0.2),
-            (0.3, 0.4, -0.4 + d),  # omega + varpi = 0: the camera does not rotate
-            (-0.3, -0.4 - d, 0.4),
-            (d, 0.3, 0.1),  # v = 0: turning on the spot
-            (0.3, 0.3, d),  # varpi = 0: pan fixed
-            (0.3, d, -d),  # omega = varpi = 0 at once: pure translation
-            (d, d, -d),  # everything (nearly) zero
-            (d, -d, d),
-        ]
+        out += [(0.3, -d, -0.2), (-0.3, -0.4 - d, 0.4), (0.3, d, -d), (d, -d, d)]
     out += [(0.0, 0.0, 0.0), (1e-9, 1e-12, -1e-12), (0.0, 0.0, 0.5), (0.5, 0.0, 0.0)]
     return [tuple(float(x) for x in q) for q in dict.fromkeys(out)]
 
@@ -145,10 +137,8 @@ def tolerance(name: str, dt: float) -> float:
     return tol
 
 
-def rel_err(got, want) -> float:
-    """max |got - want| / max(1, max |want|): relative for large values, absolute for small ones."""
-    got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
-    return float(np.max(np.abs(got - want)) / max(1.0, float(np.max(np.abs(want)))))
+#: max |got - want| / max(1, max |want|): relative for large values, absolute for small ones.
+rel_err = relative_error
 
 
 def ivp_reference(psi, qdot, theta, dt, geometry=PAPER_SIM_GEOMETRY, f=1.0, rtol=1e-12, atol=1e-12):
