@@ -59,11 +59,13 @@ class PinholeCamera:
         s = require_finite("s", s)
         if s.shape[-1] % 2:
             raise ValueError(f"s must have 2n entries on its last axis, got shape {s.shape}")
-        X, Y = s[..., 0::2], s[..., 1::2]
+        return np.stack(self.pixel_coordinates(s), axis=-1)
+
+    def pixel_coordinates(self, s) -> tuple[np.ndarray, np.ndarray]:
+        """Columns and rows ``(..., n)`` of features ``s`` (``(..., 2n)`` float array, not checked: a nan
+        gives a nan); the one formula of :meth:`to_pixels`."""
         k = self.pixels_per_unit
-        col = 0.5 * self.width - k * Y
-        row = 0.5 * self.height + k * X
-        return np.stack([col, row], axis=-1)
+        return 0.5 * self.width - k * s[..., 1::2], 0.5 * self.height + k * s[..., 0::2]
 
     def from_pixels(self, pixels) -> np.ndarray:
         """Inverse of :meth:`to_pixels`: ``(..., n, 2)`` pixels to ``(..., 2n)`` features."""
@@ -78,7 +80,11 @@ class PinholeCamera:
     def in_image(self, s, z=None) -> np.ndarray:
         """Per point: does it project inside the sensor (and lie in front, if ``z`` is given)?"""
         px = self.to_pixels(s)
-        inside = (px[..., 0] >= 0) & (px[..., 0] <= self.width) & (px[..., 1] >= 0) & (px[..., 1] <= self.height)
+        inside = self.contains(px[..., 0], px[..., 1])
         if z is not None:
             inside &= np.asarray(z) > 0
         return inside
+
+    def contains(self, col, row) -> np.ndarray:
+        """Is pixel ``(col, row)`` on the sensor (borders included)? A nan is not."""
+        return (col >= 0) & (col <= self.width) & (row >= 0) & (row <= self.height)

@@ -18,12 +18,24 @@ import math
 
 import numpy as np
 
+from robot import formulas
 from robot.checks import require_finite
 
 
 def sinc(u):
-    """``sin(u) / u`` with its limit 1 at 0 (numpy's ``sinc`` is normalized by pi)."""
+    """``sin(u) / u`` with its limit 1 at 0, as numpy's library ``np.sinc(u / pi)`` evaluates it.
+
+    The simulated robot's true motion goes through numpy's library sinc on purpose: an evaluation
+    independent of the model's :func:`robot.formulas.sinc` (which the estimators and the obstacle
+    tracker use), so that the tests' references do not share the code they check. The two differ
+    by about an ulp.
+    """
     return np.sinc(np.asarray(u) / np.pi)
+
+
+def _sinc_as_numpy(u: float) -> float:
+    """:func:`sinc` on one Python float with numpy's rounding: its argument rescaled, ``pi (u / pi)``."""
+    return formulas.sinc(math.pi * (u / math.pi))
 
 
 def unicycle_arc(pose, v, omega, tau) -> np.ndarray:
@@ -32,13 +44,7 @@ def unicycle_arc(pose, v, omega, tau) -> np.ndarray:
     if pose.shape[-1] != 3:
         raise ValueError(f"pose must have shape (..., 3) = (x, y, heading), got shape {pose.shape}")
     v, omega, tau = (require_finite(n, a) for n, a in (("v", v), ("omega", omega), ("tau", tau)))
-    half = 0.5 * omega * tau
-    chord = v * tau * sinc(half)
-    mid = pose[..., 2] + half
-    return np.stack(
-        [pose[..., 0] + chord * np.cos(mid), pose[..., 1] + chord * np.sin(mid), pose[..., 2] + omega * tau],
-        axis=-1,
-    )
+    return np.stack(formulas.arc(pose[..., 0], pose[..., 1], pose[..., 2], v, omega, tau, np.sin, np.cos, sinc), axis=-1)
 
 
 def move(pose, theta, qdot, tau) -> tuple[np.ndarray, np.ndarray]:
@@ -53,22 +59,14 @@ def move(pose, theta, qdot, tau) -> tuple[np.ndarray, np.ndarray]:
     return new_pose, np.asarray(theta, dtype=float) + qdot[..., 2] * np.asarray(tau, dtype=float)
 
 
-_EPS = float(np.finfo(float).eps)
-
-
 def _move_one(pose, theta, qdot, tau):
-    """:func:`move` of one finite pose (the simulator's case) on Python floats, the same operations
-    (``sinc`` as numpy's: ``y = pi (u / pi)``, ``eps`` for 0); ``None`` for anything else."""
+    """:func:`move` of one finite pose (the simulator's case) on Python floats, through the same
+    :func:`robot.formulas.arc` and numpy's rounding of :func:`sinc`; ``None`` for anything else."""
     if not (type(pose) is np.ndarray and pose.shape == (3,) and pose.dtype == np.float64 and type(qdot) is np.ndarray
             and qdot.shape == (3,) and qdot.dtype == np.float64 and type(theta) is float and type(tau) is float):
         return None
     (x, y, phi), (v, omega, varpi) = pose.tolist(), qdot.tolist()
     if not math.isfinite(x + y + phi + v + omega + varpi + theta + tau):
         return None  # the checked path names the bad entry
-    half = 0.5 * omega * tau
-    u = math.pi * (half / math.pi)
-    u = u if u != 0.0 else _EPS
-    chord = v * tau * (math.sin(u) / u)
-    mid = phi + half
-    new_pose = np.array((x + chord * math.cos(mid), y + chord * math.sin(mid), phi + omega * tau))
+    new_pose = np.array(formulas.arc(x, y, phi, v, omega, tau, math.sin, math.cos, _sinc_as_numpy))
     return new_pose, np.float64(theta + varpi * tau)

@@ -85,31 +85,33 @@ def _check_marker_corners(pts: np.ndarray, marker: Marker) -> None:
 def camera_frame(pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY):
     """Camera centre ``(..., 3)`` and the horizontal axes ``z_C``, ``y_C`` ``(..., 2)`` in the world."""
     if type(pose) is np.ndarray and pose.shape == (3,) and pose.dtype == np.float64 and type(theta) is float:
-        # One pose, the closed loop's case: the same operations on floats (math's sin and cos are numpy's).
+        # One pose, the closed loop's case: on Python floats, numpy's per-call cost dominating there.
         x, y, phi = pose.tolist()
         if math.isfinite(x + y + phi + theta):
-            pan = phi + theta
-            cp, sp = math.cos(pan), math.sin(pan)
-            centre = np.array((x + geometry.Dx * math.cos(phi) + geometry.Cx * cp - geometry.Cy * sp,
-                               y + geometry.Dx * math.sin(phi) + geometry.Cx * sp + geometry.Cy * cp,
-                               geometry.camera_height))
-            return centre, np.array((cp, sp)), np.array((-sp, cp))
+            cx, cy, cp, sp = camera_position(x, y, phi, theta, geometry, math.sin, math.cos)
+            return np.array((cx, cy, geometry.camera_height)), np.array((cp, sp)), np.array((-sp, cp))
     pose = require_finite("pose", pose)
     if pose.shape[-1] != 3:
         raise ValueError(f"pose must have shape (..., 3) = (x, y, heading), got shape {pose.shape}")
     theta = require_finite("theta", theta)
-    phi = pose[..., 2]
-    pan = phi + theta
-    cp, sp = np.cos(pan), np.sin(pan)
-    z_c = np.empty(np.shape(pan) + (2,))
+    cx, cy, cp, sp = camera_position(pose[..., 0], pose[..., 1], pose[..., 2], theta, geometry, np.sin, np.cos)
+    z_c = np.empty(np.shape(cp) + (2,))
     z_c[..., 0], z_c[..., 1] = cp, sp
     y_c = np.empty_like(z_c)
     y_c[..., 0], y_c[..., 1] = -sp, cp
-    centre = np.empty(np.shape(pan) + (3,))
-    centre[..., 0] = pose[..., 0] + geometry.Dx * np.cos(phi) + geometry.Cx * cp - geometry.Cy * sp
-    centre[..., 1] = pose[..., 1] + geometry.Dx * np.sin(phi) + geometry.Cx * sp + geometry.Cy * cp
-    centre[..., 2] = geometry.camera_height
+    centre = np.empty(np.shape(cp) + (3,))
+    centre[..., 0], centre[..., 1], centre[..., 2] = cx, cy, geometry.camera_height
     return centre, z_c, y_c
+
+
+def camera_position(x, y, phi, theta, geometry: RobotGeometry, sin, cos):
+    """Horizontal position ``(c_x, c_y)`` of the camera centre and ``(cos, sin)`` of the pan direction
+    ``phi + theta``, for a cart at ``(x, y, phi)``: the frames of :mod:`robot.geometry`."""
+    pan = phi + theta
+    cp, sp = cos(pan), sin(pan)
+    cx = x + geometry.Dx * cos(phi) + geometry.Cx * cp - geometry.Cy * sp
+    cy = y + geometry.Dx * sin(phi) + geometry.Cx * sp + geometry.Cy * cp
+    return cx, cy, cp, sp
 
 
 def camera_coordinates(points, pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> np.ndarray:
@@ -134,12 +136,19 @@ def project(points, pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY, f
     Points at or behind the camera have no projection: they raise, naming the point.
     """
     cam = camera_coordinates(points, pose, theta, geometry)
+    require_positive("z (depth of the projected points)", cam[..., 2])
+    return image_features(cam, f), cam[..., 2]
+
+
+def image_features(cam: np.ndarray, f: float = 1.0) -> np.ndarray:
+    """Features ``s = [X1, Y1, ...]`` ``(..., 2n)`` of camera coordinates ``cam`` ``(..., n, 3)``, eq. (3):
+    ``X = f x_c / z_c``, ``Y = f y_c / z_c``. Not checked: a depth at or behind the camera gives inf, nan
+    or a mirrored point (:func:`project` raises instead)."""
     z = cam[..., 2]
-    require_positive("z (depth of the projected points)", z)
     s = np.empty(z.shape[:-1] + (2 * z.shape[-1],))
     s[..., 0::2] = f * cam[..., 0] / z
     s[..., 1::2] = f * cam[..., 1] / z
-    return s, z
+    return s
 
 
 def backproject(s, z, pose, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY, f: float = 1.0) -> np.ndarray:

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot.checks import reject_boolean_fields
+from robot.formulas import arc, wrap_angle
 
 
 @dataclass(frozen=True)
@@ -91,10 +92,6 @@ class Perception:
 
     d_coll: float
     alpha: float
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def echo_groups(ranges: np.ndarray, bearings: np.ndarray, radius: float, join: float,
@@ -149,7 +146,7 @@ def fitted_alpha(ranges: np.ndarray, bearings: np.ndarray, spread: float) -> flo
     """Tangent ``alpha`` of a group (normal ``alpha + pi/2`` towards the robot) from its range-weighted axes (item 3)."""
     w = np.exp(-(((ranges - ranges.min()) / spread) ** 2))
     towards = -np.array([w @ np.cos(bearings), w @ np.sin(bearings)])  # from the obstacle to the robot
-    return _wrap(math.atan2(towards[1], towards[0]) - math.pi / 2)
+    return wrap_angle(math.atan2(towards[1], towards[0]) - math.pi / 2)
 
 
 def _remembered_range(points: np.ndarray, radius: float) -> float:
@@ -209,7 +206,7 @@ def _follow(track: ObstacleTrack, idx: np.ndarray, d: float, ranges, bearings, p
     """The tracked obstacle seen again: its bounded range ``d``, and its tangent corrected towards the fit (item 4)."""
     measured = fitted_alpha(ranges[idx], bearings[idx], params.spread)
     gain = dt / (params.tau_alpha + dt)
-    alpha = _wrap(track.alpha + gain * _wrap(measured - track.alpha))
+    alpha = wrap_angle(track.alpha + gain * wrap_angle(measured - track.alpha))
     return Perception(float(d), alpha), ObstacleTrack(pts[idx], alpha, float(d))
 
 
@@ -222,9 +219,8 @@ def advance(track: ObstacleTrack | None, v: float, omega: float, dt: float) -> O
     """
     if track is None:
         return None
-    half = 0.5 * omega * dt
-    chord = v * dt * (math.sin(half) / half if half != 0.0 else 1.0)
-    shifted = track.points - chord * np.array([math.cos(half), math.sin(half)])
-    c, s = math.cos(-omega * dt), math.sin(-omega * dt)
-    turned = shifted @ np.array([[c, s], [-s, c]])
-    return ObstacleTrack(turned, _wrap(track.alpha - omega * dt), track.d + abs(v) * dt, track.missed)
+    dx, dy, turn = arc(0.0, 0.0, 0.0, v, omega, dt)
+    shifted = track.points - np.array([dx, dy])
+    c, s = math.cos(-turn), math.sin(-turn)
+    rotated = shifted @ np.array([[c, s], [-s, c]])
+    return ObstacleTrack(rotated, wrap_angle(track.alpha - turn), track.d + abs(v) * dt, track.missed)

@@ -25,7 +25,7 @@ from robot.checks import reject_boolean_fields
 
 from robot.camera import PinholeCamera
 from robot.geometry import RobotGeometry
-from robot.landmark import Landmark, camera_frame, frame_coordinates
+from robot.landmark import Landmark, camera_frame, frame_coordinates, image_features
 from robot.sim.world import CircularObstacle, Wall, World, segments_blocked
 
 
@@ -82,15 +82,15 @@ class CameraSensor:
         z = cam[:, 2]
         front = z > 0
         if front.all():
-            s_true = np.empty(2 * landmark.n)
-            s_true[0::2], s_true[1::2] = f * cam[:, 0] / z, f * cam[:, 1] / z
+            s_true = image_features(cam, f)
         else:
-            s_true = np.full(2 * landmark.n, np.nan)  # no projection for a point at or behind the camera
-            s_true[0::2][front], s_true[1::2][front] = f * cam[front, 0] / z[front], f * cam[front, 1] / z[front]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s_true = image_features(cam, f)
+            s_true[0::2][~front] = s_true[1::2][~front] = np.nan  # no projection at or behind the camera
         failure = any(fl.covers(step) for fl in self.failures)
         # in the image: a nan (a point not in front) compares False, as front does
         col, row = self._pixels(s_true)
-        visible = front & (col >= 0) & (col <= self.camera.width) & (row >= 0) & (row <= self.camera.height)
+        visible = front & self.camera.contains(col, row)
         if world.obstacles:
             visible &= ~segments_blocked(world.obstacles, frame[0], landmark.points)
         if failure or hidden:
@@ -103,9 +103,8 @@ class CameraSensor:
 
     def _pixels(self, s_true: np.ndarray):
         """Columns and rows of ``s_true`` as :meth:`robot.camera.PinholeCamera.to_pixels` computes them."""
-        k, cam = self.camera.pixels_per_unit, self.camera
         with np.errstate(invalid="ignore"):
-            return 0.5 * cam.width - k * s_true[1::2], 0.5 * cam.height + k * s_true[0::2]
+            return self.camera.pixel_coordinates(s_true)
 
     def occlusion_distance(self, world, landmark, frame, geometry, s_true, visible, z, columns=None) -> float:
         """``d_occ`` in pixels (module docstring); 0 if no feature is visible. ``columns``: the image columns

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robot.checks import reject_boolean_fields, require_finite
+from robot.formulas import wrap_angle
 
 
 def _frozen(*values) -> np.ndarray:
@@ -108,7 +109,7 @@ def _circle_closest(p0, p1, c0, c1, radius):
 
 def _in_cone(vec, axis, half_angle):
     ang = np.arctan2(vec[..., 1], vec[..., 0]) - axis
-    return np.abs((ang + np.pi) % (2 * np.pi) - np.pi) <= half_angle
+    return np.abs(wrap_angle(ang)) <= half_angle
 
 
 @dataclass(frozen=True)
