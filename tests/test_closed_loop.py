@@ -8,7 +8,6 @@ is run with every registered estimator. All runs are seeded by their scenario.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import json
 import math
 import tomllib
@@ -371,14 +370,14 @@ def test_estimator_is_warmed_before_the_timed_loop():
             return super().propagate(psi, qdot, theta, dt)
 
     sc = scenarios.load("paper-sim")
-    log = closed_loop.run(dataclasses.replace(sc, max_steps=3), Recording())
+    log = closed_loop.run(sc.replace(max_steps=3), Recording())
     s_star, z_star = sc.desired_features()
     psi, qdot, theta, dt = calls[0]
     np.testing.assert_array_equal(psi, np.concatenate([s_star, z_star]))
     assert not qdot.any() and type(theta) is float and type(dt) is float and dt == sc.sample_period
     assert len(calls) == 1 + log.arrays["t"].size  # the warm-up, then one prediction a step
     # the warm-up changes no number: the same run as with a fresh exact
-    reference = closed_loop.run(dataclasses.replace(sc, max_steps=3), "exact")
+    reference = closed_loop.run(sc.replace(max_steps=3), "exact")
     for key, value in reference.arrays.items():
         np.testing.assert_array_equal(log.arrays[key], value, err_msg=key)
 

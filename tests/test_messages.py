@@ -7,7 +7,6 @@ the field, the implementation, the column and row, or the file, and that its num
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import json
 import os
@@ -84,7 +83,7 @@ def test_the_scenario_check_writes_a_huge_depth_short():
     """The check after the reader (a landmark behind the camera, outside the image) formats what it computed with
     the shared helper: a scenario built around the reader, 1e300 m away, still reads in one short line."""
     sc = scenarios.load("paper-sim")
-    far = dataclasses.replace(sc, landmark=Landmark(sc.landmark.points - [1e300, 0.0, 0.0]))  # far behind
+    far = sc.replace(landmark=Landmark(sc.landmark.points - [1e300, 0.0, 0.0]))  # far behind
     with pytest.raises(scenarios.ScenarioError) as info:
         scenarios.check(far)
     assert not LONG_NUMBER.search(str(info.value)) and len(str(info.value)) < 160, str(info.value)

@@ -225,8 +225,8 @@ def test_integers_where_numbers_are_expected_become_floats():
 
 def test_unknown_top_level_field():
     msg = refused(r"^unknown scenario field 'foo'; valid: ", foo=1)
-    assert msg.endswith("valid: name, seed, sample_period, max_steps, success_threshold_px, depth, measurement, "
-                        "sample_period_jitter, stop_threshold_px, depth_guess, robot, camera, landmark, start, goal, "
+    assert msg.endswith("valid: name, seed, sample_period, sample_period_jitter, max_steps, success_threshold_px, "
+                        "measurement, depth, depth_guess, stop_threshold_px, robot, camera, landmark, start, goal, "
                         "sonar, encoders, control, walls, circles, failures, calibration, hand_occlusion")
 
 
@@ -672,13 +672,13 @@ def test_check_on_a_built_scenario():
     sc = build()
     scenarios.check(sc)  # fine
     with pytest.raises(ScenarioError, match=r"^robot\.Dx"):
-        scenarios.check(dataclasses.replace(sc, geometry=RobotGeometry(Dx=0.0)))
+        scenarios.check(sc.replace(geometry=RobotGeometry(Dx=0.0)))
     with pytest.raises(ScenarioError, match=r"^camera\.f \+ calibration\.f"):
-        scenarios.check(dataclasses.replace(sc, calibration=Calibration(f=-1.0)))
+        scenarios.check(sc.replace(calibration=Calibration(f=-1.0)))
     with pytest.raises(ScenarioError, match=r"^start\.pose puts"):
-        scenarios.check(dataclasses.replace(sc, start_pose=np.array([3.4, -1.0, 0.0])))
+        scenarios.check(sc.replace(start_pose=np.array([3.4, -1.0, 0.0])))
     with pytest.raises(ScenarioError, match=r"at goal"):
-        scenarios.check(dataclasses.replace(sc, goal_pan=math.pi))
+        scenarios.check(sc.replace(goal_pan=math.pi))
 
 
 # --------------------------------------------------------------------------------------------

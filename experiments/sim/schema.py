@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 from control.controller import ControlParams
-from experiments.sim import scenario as scenarios
+from experiments.sim import parts, scenario as scenarios
 from robot.camera import PinholeCamera
 from robot.geometry import RobotGeometry
 from robot.sim.encoders import EncoderModel
@@ -47,13 +47,15 @@ class Field:
 
 #: table -> the dataclasses whose fields it lists, in order (``[robot]`` fills two)
 DATACLASS_TABLES = {"robot": (RobotGeometry, PlatformLimits), "camera": (PinholeCamera,), "sonar": (SonarRing,),
-                    "encoders": (EncoderModel,), "control": (ControlParams,), "calibration": (scenarios.Calibration,),
-                    "hand_occlusion": (scenarios.HandOcclusion,), "walls": (Wall,), "circles": (CircularObstacle,),
+                    "encoders": (EncoderModel,), "control": (ControlParams,), "calibration": (parts.Calibration,),
+                    "hand_occlusion": (parts.HandOcclusion,), "walls": (Wall,), "circles": (CircularObstacle,),
                     "failures": (ImageFailure,)}
 #: what a table's header looks like in the file
 HEADERS = {t: f"[[{t}]]" for t in ("walls", "circles", "failures")}
 
-#: (table, field) -> (unit, range, meaning). Fields the dataclasses hold but the file does not are absent.
+#: (table, field) -> (unit, range, meaning) of the fields the robot's, the controller's and the world's dataclasses
+#: fill; the top level, [calibration] and [hand_occlusion] declare theirs on their fields (:func:`parts.declared`).
+#: Fields the dataclasses hold but the file does not are absent.
 DOCS: dict[tuple[str, str], tuple[str, str, str]] = {
     ("", "name"): ("", "no '/', '\\', '.' or '..'", "the scenario's name (in results' folder names and tables)"),
     ("", "seed"): ("", ">= 0", "seed of every random draw of a run (noise, jitter)"),
@@ -183,8 +185,21 @@ def _value(v) -> str:
 
 
 def _top() -> list[tuple[str, str, str, str]]:
-    return [("", k, _TYPES[t.__name__], _value(scenarios._TOP_DEFAULTS.get(k, dataclasses.MISSING)))
-            for k, t in scenarios._TOP.items()]
+    return [("", k, _TYPES[parts.declaration(f).kind.__name__], _value(f.default))
+            for k, (_part, f) in parts.top_level().items()]
+
+
+def _documented(table: str, name: str) -> tuple[str, str, str]:
+    """A field's unit, range and meaning: from its declaration, else from :data:`DOCS`."""
+    if not table:
+        d = parts.declaration(parts.top_level()[name][1])
+        return d.unit, d.range, d.doc
+    for cls in DATACLASS_TABLES.get(table, ()):
+        f = next((f for f in dataclasses.fields(cls) if f.name == name), None)
+        if f is not None and parts.declaration(f):
+            d = parts.declaration(f)
+            return d.unit, d.range, d.doc
+    return DOCS.get((table, name), ("", "", ""))  # a field without its entry: tests/test_schema.py fails
 
 
 def _from_dataclasses() -> list[tuple[str, str, str, str]]:
@@ -200,11 +215,11 @@ def _from_dataclasses() -> list[tuple[str, str, str, str]]:
 def fields() -> list[Field]:
     """Every field of a scenario file, table by table, in the order of the docs' reference."""
     rows = _top() + _from_dataclasses() + [(t, n, ty, d if isinstance(d, str) else _value(d)) for t, n, ty, d in _OTHERS]
-    order = ["", *scenarios._TABLES]
+    order = ["", *scenarios.TABLES]
     rows.sort(key=lambda r: order.index(r[0]))  # stable: within a table, the dataclass's order
     out = []
     for table, name, kind, default in rows:
-        unit, valid, doc = DOCS.get((table, name), ("", "", ""))  # a field without its entry: tests/test_schema.py fails
+        unit, valid, doc = _documented(table, name)
         out.append(Field(table, name, kind, unit, default, valid, doc))
     return out
 
