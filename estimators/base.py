@@ -27,9 +27,11 @@ To implement a new estimator
    ``(B, 3)`` or ``(1, 3)``, ``theta`` and ``dt`` ``(B,)`` or ``(1,)``, all
    finite and ``dt > 0``. It returns ``(B, 3n)``. If ``batched`` is False
    it is called once per sample with ``B = 1``. The public ``propagate``
-   checks inputs and results around it; never override ``propagate`` itself
-   (a fast path for one sample is the ``_propagate_one`` hook, with
-   ``single_sample_path = True`` or ``"raw"``).
+   checks inputs and results around it, whatever the subclass declares;
+   never override ``propagate`` itself. (The built-ins' speed-ups, a fast
+   path for one sample and checks made inside their own loops, are declared
+   in the private ``_fast_path``, a :class:`FastPath`: not part of the
+   interface, and a plugin needs none of it.)
 3. Optionally accept options as keyword arguments in ``__init__`` (call
    ``super().__init__(geometry=..., f=...)`` first), and validate them with
    errors that name the option (``estimators._checks`` has the checks).
@@ -140,6 +142,30 @@ def order_label(properties: Mapping[str, Any]) -> str:
     return str(properties["order"]) if properties["order"] else "adaptive"
 
 
+@dataclass(frozen=True)
+class FastPath:
+    """What an implementation checks itself, so that :meth:`Estimator.propagate` skips that pass (the
+    built-ins' private ``_fast_path``; the default checks everything around ``_propagate``).
+
+    result_checked: ``_propagate`` itself guarantees a finite result with ``z > 0`` (raising
+        :class:`DepthCrossingError` otherwise).
+    inputs_checked: ``_propagate`` tests every entry of ``psi`` (finite, ``z > 0``) as it reads it and
+        calls :func:`estimators._checks.check_psi_values` on what fails.
+    single_sample: how :meth:`Estimator._propagate_one` takes one sample: ``False`` (no fast path),
+        ``True`` for a screened sample as Python floats, ``"raw"`` for the arguments as the caller gave
+        them (the hook then screens types and values itself and answers ``None`` unless inputs and
+        result are finite with ``z > 0``, ``dt > 0``).
+    """
+
+    result_checked: bool = False
+    inputs_checked: bool = False
+    single_sample: bool | str = False
+
+    def __post_init__(self):
+        if self.single_sample not in (False, True, "raw"):
+            raise ValueError(f"single_sample must be False, True or 'raw', got single_sample = {self.single_sample!r}")
+
+
 class _class_or_instance:
     """A method that receives the class when called on it and the instance when called on one."""
 
@@ -166,20 +192,11 @@ class Estimator:
     #: True for comparison baselines that do not reconstruct the motion (e.g. ``hold-last``):
     #: the shared suite checks their interface, not their accuracy.
     baseline: ClassVar[bool] = False
-    #: True when ``_propagate`` itself guarantees a finite result with ``z > 0`` (raising
-    #: :class:`DepthCrossingError` otherwise), so :meth:`propagate` skips its second pass over the result.
-    result_checked: ClassVar[bool] = False
-    #: True when ``_propagate`` itself tests every entry of ``psi`` (finite, ``z > 0``) as it reads it and
-    #: calls :func:`estimators._checks.check_psi_values` on what fails, so :meth:`propagate` skips its pass.
-    inputs_checked: ClassVar[bool] = False
     #: True for a filter that estimates the depths from the features itself (given none while the
     #: landmark is seen, it starts from a guess and learns them).
     learns_depth: ClassVar[bool] = False
-    #: How :meth:`_propagate_one` takes one sample, if it gives a fast path: ``True`` for a screened
-    #: sample as Python floats, ``"raw"`` for the arguments as the caller gave them (the hook then screens
-    #: types and values itself and answers ``None`` unless inputs and result are finite with ``z > 0``,
-    #: ``dt > 0``).
-    single_sample_path: ClassVar[bool | str] = False
+    #: How much of :meth:`propagate`'s checking the implementation does itself (private: built-ins only).
+    _fast_path: ClassVar[FastPath] = FastPath()
 
     def __init__(
         self,
@@ -234,18 +251,19 @@ class Estimator:
         Raises ``ValueError`` naming the parameter for bad input, and
         :class:`DepthCrossingError` if a depth reaches 0 within the period.
         """
-        if self.single_sample_path == "raw":
+        fast = self._fast_path
+        if fast.single_sample == "raw":
             out = self._propagate_one(psi, qdot, theta, dt)
             if out is not None:
                 return out
-        elif self.single_sample_path:
+        elif fast.single_sample:
             args = screen_single_sample(psi, qdot, theta, dt)
             if args is not None:
                 out = self._propagate_one(*args)
                 if out is not None:
                     return np.array(out)
         # a single sample keeps the base test: its message names psi[i], not psi[0, i]
-        whole = not (self.inputs_checked and isinstance(psi, np.ndarray) and psi.ndim == 2)
+        whole = not (fast.inputs_checked and isinstance(psi, np.ndarray) and psi.ndim == 2)
         psi2, qdot2, theta2, dt2, single = check_inputs(psi, qdot, theta, dt, psi_values=whole)
         # A point that reaches the camera plane divides by ~0 inside a scheme;
         # check_result turns the non-finite or non-positive result into a clear error.
@@ -255,7 +273,7 @@ class Estimator:
             else:
                 out = self._propagate_rows(psi2, qdot2, theta2, dt2)
         out = self._own_result(out, psi, psi2.shape)
-        if not self.result_checked and not in_domain(out):
+        if not fast.result_checked and not in_domain(out):
             # a NaN from an implementation whose inputs cannot cross nor overflow is its own fault: say so
             raise_if_implementation_fault(out, psi2, qdot2, theta2, dt2, self.geometry, self.f,
                                           f"{type(self).__name__}._propagate{self._named()}")
@@ -290,9 +308,9 @@ class Estimator:
         raise NotImplementedError(f"{type(self).__name__} must implement _propagate")
 
     def _propagate_one(self, psi, qdot, theta: float, dt: float):
-        """Optional fast path for one sample (see ``single_sample_path``).
+        """Optional fast path for one sample (see :class:`FastPath`).
 
-        With ``single_sample_path = True``: ``psi`` and ``qdot`` are lists of finite Python floats
+        With ``single_sample = True``: ``psi`` and ``qdot`` are lists of finite Python floats
         (``z > 0``, ``dt > 0``); returns the propagated ``psi`` as a list. With ``"raw"``: the four
         arguments exactly as ``propagate`` got them, of any type and not checked at all; returns a new
         array that the caller may keep. Either returns ``None`` to take the checked array path, which

@@ -70,7 +70,7 @@ import math
 import numpy as np
 
 from estimators._checks import DepthCrossingError, check_result, in_domain, screen_single_sample
-from estimators.base import Estimator
+from estimators.base import Estimator, FastPath
 
 _DENSE_SUBINTERVALS = 64
 
@@ -142,7 +142,7 @@ def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) ->
         # A depth that reaches 0 divides by 0 here; it is reported below, not returned.
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             _apply_map(psi[blk], out[blk], q, th, T, Dx, Cx, Cy, f, None if suspect is None else suspect[blk])
-        # The result check of Estimator.propagate (result_checked), on the block while it is in cache.
+        # The result check of Estimator.propagate (FastPath.result_checked), on the block while it is in cache.
         bad = bad or (check_depth and not in_domain(out[blk]))
     if check_depth and suspect.any():
         check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, np.nonzero(suspect)[0])
@@ -282,11 +282,9 @@ class ExactEstimator(Estimator):
     batched = True
     differentiable = False
     provides_covariance = False
-    result_checked = True  # exact_flow checks each block's result while it is in cache
-
-    # One sample on Python floats, its arguments as given: the screen and the map in one pass cost
-    # ~5 us at n = 9, against ~30 us for the array path.
-    single_sample_path = "raw"
+    # exact_flow checks each block's result while it is in cache; one sample goes on Python floats, its
+    # arguments as given: the screen and the map in one pass cost ~5 us at n = 9, ~30 us by arrays.
+    _fast_path = FastPath(result_checked=True, single_sample="raw")
 
     def _propagate_one(self, psi, qdot, theta, dt):
         g = self.geometry

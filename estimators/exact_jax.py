@@ -22,7 +22,7 @@ import functools
 
 import numpy as np
 
-from estimators.base import Estimator
+from estimators.base import Estimator, FastPath
 from estimators.exact import check_depth_within_period, flow_coefficients
 
 
@@ -135,7 +135,7 @@ class ExactJaxEstimator(Estimator):
     batched = True
     differentiable = True
     provides_covariance = False
-    single_sample_path = True  # one sample through single_kernel: one array in, one out
+    _fast_path = FastPath(single_sample=True)  # one sample through single_kernel: one array in, one out
 
     def _propagate_one(self, psi, qdot, theta, dt):
         jax, _ = jax_modules()

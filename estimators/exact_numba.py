@@ -15,7 +15,7 @@ absolute; bit for bit observed where numpy's sine is libm's).
 
 Checks kept, fused into the loop: an entry of ``psi`` that is not finite, or
 a depth not > 0, is reported by :func:`estimators.base.check_psi_values`
-(the message ``propagate``'s own test gives; ``inputs_checked`` spares that
+(the message ``propagate``'s own test gives; ``FastPath.inputs_checked`` spares that
 test's two passes over the batch); the depth screen of
 :func:`estimators.exact.check_depth_within_period` flags a sample that it
 cannot clear (the numpy decision then runs on those samples alone); and a
@@ -43,7 +43,7 @@ import math
 import numba
 import numpy as np
 
-from estimators.base import check_psi_values, check_result, single_sample_arrays
+from estimators.base import FastPath, check_psi_values, check_result, single_sample_arrays
 from estimators.exact import ExactEstimator, check_depth_within_period, flow_coefficients, sinc_scalar
 
 #: Batches smaller than this run the single-threaded build of the loop.
@@ -158,8 +158,8 @@ class ExactNumbaEstimator(ExactEstimator):
     """
 
     name = "exact-numba"
-    single_sample_path = "raw"
-    inputs_checked = True  # the loop tests every entry of psi as it reads it (BAD_INPUT)
+    # the loop tests every entry of psi as it reads it (BAD_INPUT)
+    _fast_path = FastPath(result_checked=True, inputs_checked=True, single_sample="raw")
 
     def _propagate_one(self, psi, qdot, theta, dt):
         if not single_sample_arrays(psi, qdot, theta, dt):

@@ -801,7 +801,7 @@ class _Echo(exact_mod.ExactEstimator):
     """A careless implementation: it answers its (validated) input, or a float32 copy, or the wrong shape."""
 
     name = "echo"
-    single_sample_path = False
+    _fast_path = exact_mod.FastPath()  # the checked array path only
     answer = "input"
 
     def _propagate(self, psi, qdot, theta, dt):
