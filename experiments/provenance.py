@@ -160,14 +160,33 @@ def check_output_folder(out: Path, option: str = "--out") -> Path:
     return out
 
 
-def median_time(fn: Callable[[], Any], repeat: int, rounds: int = 5) -> float:
-    """Median seconds per call of ``fn`` over ``rounds`` rounds of ``repeat`` calls."""
+class Timer:
+    """Wall seconds of a block, ``with Timer() as t: ...`` then ``t.seconds``: the one clock every timing of the
+    toolkit reads (:func:`round_times` and :func:`median_time` too)."""
+
+    seconds: float = math.nan
+
+    def __enter__(self) -> "Timer":
+        self._start = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.seconds = time.perf_counter() - self._start
+
+
+def round_times(fn: Callable[[], Any], repeat: int, rounds: int = 5) -> list[float]:
+    """Seconds per call of ``fn`` in each of ``rounds`` rounds of ``repeat`` calls."""
     timings = []
     for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(repeat):
-            fn()
-        timings.append((time.perf_counter() - t0) / repeat)
-    timings.sort()
+        with Timer() as t:
+            for _ in range(repeat):
+                fn()
+        timings.append(t.seconds / repeat)
+    return timings
+
+
+def median_time(fn: Callable[[], Any], repeat: int, rounds: int = 5) -> float:
+    """Median seconds per call of ``fn`` over ``rounds`` rounds of ``repeat`` calls."""
+    timings = sorted(round_times(fn, repeat, rounds))
     mid = len(timings) // 2
     return timings[mid] if len(timings) % 2 else 0.5 * (timings[mid - 1] + timings[mid])

@@ -32,7 +32,7 @@ import pyarrow.parquet as pq  # noqa: E402
 from experiments import provenance
 from experiments.plots.style import estimator_color
 from experiments.sim import scenario as scenarios
-from experiments.studies import sweep, sweep_cells
+from experiments.studies import runner, sweep, sweep_cells
 def _fresh_offload_executor() -> None:
     """distributed's module-level offload executor, with a thread again, in a forked child.
 
@@ -743,7 +743,7 @@ def test_its_own_cluster_one_thread_a_worker_closed_after(tmp_path, monkeypatch,
     RecordingCluster.made, RecordingCluster.instances, RecordingClient.made = [], [], []
     monkeypatch.setattr(dd, "LocalCluster", RecordingCluster)
     monkeypatch.setattr(dd, "Client", RecordingClient)
-    monkeypatch.setattr(sweep, "os", CpuCountOs(cpus))
+    monkeypatch.setattr(runner, "os", CpuCountOs(cpus))
     stats = sweep.run_sweep(ONE, tmp_path, workers=workers, progress=False)
     assert stats.computed == 1
     assert RecordingCluster.made == [{"n_workers": n, "threads_per_worker": 1, "processes": True, "dashboard_address": None}]

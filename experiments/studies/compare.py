@@ -29,13 +29,8 @@ from __future__ import annotations
 
 import csv
 import math
-import multiprocessing
-import os
 import shutil
-import signal
 import sys
-import threading
-import time
 from pathlib import Path
 
 import estimators as _estimators
@@ -44,6 +39,8 @@ from experiments.sim import closed_loop
 from experiments.sim import overrides, scenario as scenarios
 from experiments.sim.metrics import pooled_stats, run_metrics
 from experiments.sim.runlog import RunLog
+from experiments.studies import runner
+from experiments.studies.runner import pool_size
 
 DEFAULT_SCENARIOS = ("paper-sim", "exp-like")
 QUICK_MAX_STEPS = 600
@@ -65,7 +62,7 @@ def default_estimators() -> list[str]:
 def row(log: RunLog, sc: scenarios.Scenario) -> dict:
     """One summary row from a run (module docstring): the pooled loss errors and the run's outcome."""
     m = run_metrics(log, sc)
-    out = {"scenario": sc.name, "estimator": log.estimator, **pooled_stats(log, sc.camera.camera.pixels_per_unit),
+    out = {"scenario": sc.run.name, "estimator": log.estimator, **pooled_stats(log, sc.robot.pixels_per_unit),
            "us_per_step": float(log.timing["estimator_us_per_step"])}
     out.update({k: m[k] for k in ("success", "final_feature_error_px", "min_clearance_m", "collided", "omega_flips",
                                   "varpi_flips", "omega_total_variation", "steps", "aborted")})
@@ -86,7 +83,7 @@ def build_scenarios(sources: list[dict], quick: bool = False, seed: int | None =
         if measurement is not None:
             src["measurement"] = measurement
         built.append(scenarios.from_dict(src))
-    names = [sc.name for sc in built]
+    names = [sc.run.name for sc in built]
     twice = next((name for name in names if names.count(name) > 1), None)
     if twice is not None:
         raise scenarios.ScenarioError(f"two scenarios are named {twice!r}: their runs and figures would overwrite "
@@ -98,14 +95,14 @@ def fingerprint(sc: scenarios.Scenario, name: str) -> dict:
     """What a run's numbers depend on: the scenario as run (seed and steps included), the estimator and what it
     declares, and the code (version, commit and a hash of the package's source). A stored run is reused only
     when its fingerprint is this one."""
-    return provenance.json_safe({"scenario": scenarios.to_config(sc), "seed": sc.seed, "estimator": name,
+    return provenance.json_safe({"scenario": scenarios.to_config(sc), "seed": sc.run.seed, "estimator": name,
                                  "properties": dict(_estimators.spec(name).properties), "code": provenance.code_state()})
 
 
 def error_row(sc: scenarios.Scenario, name: str, message: str) -> dict:
     """The row of a run that raised instead of finishing: no numbers, ``aborted`` says why."""
     out = dict.fromkeys(ROW_KEYS, math.nan)
-    out.update(scenario=sc.name, estimator=name, success=False, collided=False, steps=0, loss_steps=0,
+    out.update(scenario=sc.run.name, estimator=name, success=False, collided=False, steps=0, loss_steps=0,
                aborted=f"error: {message}")
     return out
 
@@ -121,7 +118,8 @@ def check_stored(sc: scenarios.Scenario, name: str, folder: Path,
     """``(log, None)`` for a run that can be reused; ``(None, None)`` when nothing is stored or it is of another
     configuration or code (a silent rerun); ``(None, why)`` when a run of this fingerprint is stored but its
     files are missing, altered or damaged: every file of :data:`STORED_FILES` must match the SHA-256 that
-    ``run.json`` keeps of it, since a fingerprint alone would reuse a rewritten ``log.npz``."""
+    ``run.json`` keeps of it (:func:`experiments.studies.runner.check_files`), since a fingerprint alone
+    would reuse a rewritten ``log.npz``."""
     try:
         stored = provenance.read_json(folder / FINGERPRINT)
     except FileNotFoundError:
@@ -133,13 +131,9 @@ def check_stored(sc: scenarios.Scenario, name: str, folder: Path,
         return None, None
     if not isinstance(files, dict) or set(files) != set(STORED_FILES):
         return None, f"{FINGERPRINT} keeps no checksum of the run's files"
-    for file in STORED_FILES:
-        try:
-            digest = provenance.file_sha256(folder / file)
-        except OSError:
-            return None, f"{file} is missing"
-        if digest != files[file]:
-            return None, f"{file} does not match its checksum (altered or damaged)"
+    why = runner.check_files(folder, {file: files[file] for file in STORED_FILES})
+    if why is not None:
+        return None, why
     try:
         return RunLog.load(folder / "log.npz"), None
     except (OSError, ValueError) as exc:
@@ -157,7 +151,7 @@ def new_run(sc: scenarios.Scenario, name: str, folder: Path, stamp: dict | None 
     except ValueError as exc:
         return None, error_row(sc, name, str(exc).splitlines()[0])
     closed_loop.save_run(log, sc, folder)
-    stamp["files"] = {file: provenance.file_sha256(folder / file) for file in STORED_FILES}
+    stamp["files"] = runner.file_checksums(folder, STORED_FILES)
     provenance.write_json(folder / FINGERPRINT, stamp)  # last: a run is stored once this exists
     return log, row(log, sc)
 
@@ -172,7 +166,7 @@ def run_one(sc: scenarios.Scenario, name: str, folder: Path) -> tuple[RunLog | N
 
 def set_aside_stale(out: Path, jobs) -> list[Path]:
     """Move the runs under ``out/runs`` that are not part of this comparison to ``out/stale/``."""
-    keep = {(sc.name, name) for sc, name in jobs}
+    keep = {(sc.run.name, name) for sc, name in jobs}
     moved = []
     for folder in sorted((out / "runs").glob("*/*")):
         if folder.is_dir() and (folder.parent.name, folder.name) not in keep:
@@ -184,29 +178,6 @@ def set_aside_stale(out: Path, jobs) -> list[Path]:
     return moved
 
 
-def pool_size(workers: int | None, new_runs: int) -> int:
-    """How many processes run the ``new_runs`` runs: ``workers`` if given (1: in this process), else one per
-    core but at least two runs per process (each pays ~1 s of imports), and 1 (in this process) below that."""
-    if workers is not None:
-        return max(1, min(workers, new_runs))
-    n = min(provenance.usable_cores(), new_runs // 2)
-    return n if n >= 2 else 1
-
-
-def _worker_start(parent: int) -> None:
-    """A pool worker's set-up: Ctrl-C is the parent's (it writes the rows and stops the pool), and the worker
-    ends itself once ``parent`` is gone. A parent killed outright (SIGKILL, the OOM killer) cannot terminate
-    its pool, and an orphan would finish its runs on cores nobody asked for."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_end_with_parent, args=(parent,), name="visloss-watchdog", daemon=True).start()
-
-
-def _end_with_parent(parent: int, every_s: float = 0.5) -> None:
-    while os.getppid() == parent:
-        time.sleep(every_s)
-    os._exit(1)
-
-
 def _new_run_job(job: tuple) -> tuple:
     i, sc, name, folder, stamp = job
     return (i, *new_run(sc, name, folder, stamp))
@@ -216,26 +187,24 @@ def _new_runs_task(task: list[tuple]) -> list[tuple]:
     return [_new_run_job(job) for job in task]
 
 
-def runs(jobs: list, out: Path, workers: int | None = None, start_pool=None, damaged: list | None = None):
+def runs(jobs: list, out: Path, workers: int | None = None, pool: runner.ProcessPool | None = None,
+         damaged: list | None = None):
     """Yield ``(index, log, row, reused)`` for every ``(scenario, estimator)`` job as it finishes: stored runs
     first (read here), then new runs, in this process or spread over :func:`pool_size` processes, one task per
     estimator (its imports and compilation paid once). Each run depends only on its scenario (seed included)
     and estimator, so where it runs does not change its numbers.
 
-    ``start_pool(n)`` gives the pool of ``n`` processes (the caller's, which it closes); by default one made
-    and closed here. ``damaged`` (a list) receives ``(folder, why)`` of each stored run recomputed because its
-    files failed their check (:func:`check_stored`)."""
-    new = []
-    for i, (sc, name) in enumerate(jobs):
-        folder = out / "runs" / sc.name / name
-        stamp = fingerprint(sc, name)
-        log, why = check_stored(sc, name, folder, stamp)
-        if log is None:
-            new.append((i, sc, name, folder, stamp))
-            if why is not None and damaged is not None:
-                damaged.append((folder, why))
-        else:
-            yield i, log, row(log, sc), True
+    ``pool``: the caller's :class:`~experiments.studies.runner.ProcessPool` (which it closes); by default one
+    made and closed here. ``damaged`` (a list) receives ``(folder, why)`` of each stored run recomputed because
+    its files failed their check (:func:`check_stored`)."""
+    folders = [out / "runs" / sc.run.name / name for sc, name in jobs]
+    stamps = [fingerprint(sc, name) for sc, name in jobs]
+    found = runner.split_stored(range(len(jobs)), lambda i: check_stored(*jobs[i], folders[i], stamps[i]))
+    if damaged is not None:
+        damaged.extend((folders[i], why) for i, why in found.damaged)
+    for i, log in found.reused:
+        yield i, log, row(log, jobs[i][0]), True
+    new = [(i, *jobs[i], folders[i], stamps[i]) for i in found.todo]
     tasks: dict[str, list] = {}
     for job in new:
         tasks.setdefault(job[2], []).append(job)
@@ -246,48 +215,12 @@ def runs(jobs: list, out: Path, workers: int | None = None, start_pool=None, dam
     groups = list(tasks.values()) if len(tasks) >= n else [[job] for job in new]
     groups.sort(key=lambda group: not _estimators.capabilities(group[0][2]).provides_covariance)
     if n == 1:
-        for job in new:
-            yield *_new_run_job(job), False
+        for _, result in runner.execute(_new_run_job, [(job,) for job in new]):
+            yield *result, False
         return
-    if start_pool is None:
-        with _Workers() as own:
-            yield from _pooled(own.start(n), groups)
-        return
-    yield from _pooled(start_pool(n), groups)
-
-
-def _pooled(pool, groups: list[list]):
-    for results in pool.imap_unordered(_new_runs_task, groups):
+    for _, results in runner.execute(_new_runs_task, [(group,) for group in groups], "pool", workers=n, pool=pool):
         for result in results:
             yield *result, False
-
-
-class _Workers:
-    """The spawned process pool of one comparison, started on first use and shared by its runs and its
-    figures. Leaving the block closes it, or terminates it if the block was interrupted (a run under way
-    stops: a run without ``run.json`` is redone next time)."""
-
-    def __init__(self):
-        self.pool = None
-
-    def start(self, n: int):
-        if self.pool is None:
-            self.pool = multiprocessing.get_context("spawn").Pool(n, initializer=_worker_start, initargs=(os.getpid(),))
-        return self.pool
-
-    def map(self, fn, items) -> list:
-        """``fn`` over ``items`` in the pool if it was started, else here."""
-        return self.pool.map(fn, items) if self.pool is not None else [fn(x) for x in items]
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, kind, *_):
-        if self.pool is not None:
-            if kind is None:
-                self.pool.close()
-            self.pool.terminate()
-            self.pool.join()
 
 
 def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick: bool = False,
@@ -311,13 +244,13 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
     manifest = provenance.manifest(
         argv if argv is not None else sys.argv, quick=quick,
         estimators={n: dict(_estimators.spec(n).properties) for n in names},
-        scenarios=[sc.source | {"seed": sc.seed, "max_steps": sc.max_steps} for sc in built])
+        scenarios=[sc.source | {"seed": sc.run.seed, "max_steps": sc.run.max_steps} for sc in built])
     done: dict[int, tuple] = {}
     damaged: list[tuple[Path, str]] = []
-    bar = _progress_bar(len(jobs)) if progress else None
-    with _Workers() as workers_pool:
+    bar = runner.progress_bar(len(jobs), "compare", "run", progress)
+    with runner.ProcessPool() as workers_pool:
         try:
-            for i, log, r, was_reused in runs(jobs, out, workers, workers_pool.start, damaged):
+            for i, log, r, was_reused in runs(jobs, out, workers, workers_pool, damaged):
                 done[i] = (log, r, was_reused)
                 if bar is not None:
                     bar.update(1)
@@ -336,16 +269,10 @@ def run_compare(scenario_sources: list[dict], names: list[str], out: Path, quick
             "recomputed": [{"run": str(folder), "why": why} for folder, why in damaged]})
         from experiments.plots.runs import comparison_figures
 
-        logs = {(sc.name, name): done[i][0] for i, (sc, name) in enumerate(jobs) if done[i][0] is not None}
+        logs = {(sc.run.name, name): done[i][0] for i, (sc, name) in enumerate(jobs) if done[i][0] is not None}
         # the figures are independent: the pool that ran the runs, if any, draws them side by side
         comparison_figures(logs, built, rows, out, formats=figure_formats, map=workers_pool.map)
     return rows
-
-
-def _progress_bar(total: int):
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="compare", unit="run")
 
 
 def write_summary(rows: list[dict], out: Path) -> None:

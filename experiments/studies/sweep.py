@@ -41,9 +41,8 @@ import copy
 import itertools
 import json
 import math
-import os
 import shutil
-import time
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 import numpy as np
@@ -51,10 +50,12 @@ import numpy as np
 from experiments import provenance
 from experiments.sim import overrides, scenario as scenarios
 from experiments.sim.toml_values import plain_name
-from experiments.studies.sweep_cells import PROBLEMS, Cell, cell_is_complete, cell_status, data_sha256, table, write_cell
+from experiments.studies import runner
+from experiments.studies.sweep_cells import (PROBLEMS, Cell, cell_is_complete, cell_status, cut_short, data_sha256, table,
+                                             write_cell)
 from experiments.studies.sweep_specs import SPEC_DIR, SweepError, describe_spec, load_spec, shipped_specs, spec_path, with_seeds
 
-__all__ = ["Cell", "PROBLEMS", "SweepError", "SweepStats", "cell_is_complete", "cell_status", "data_sha256", "SPEC_DIR", "describe_spec", "load_spec",
+__all__ = ["Cell", "PROBLEMS", "SweepError", "SweepStats", "cell_is_complete", "cell_status", "cut_short", "data_sha256", "SPEC_DIR", "describe_spec", "load_spec",
            "main", "plan", "report", "run_cell", "run_sweep", "set_path", "shipped_specs", "spec_path", "table", "with_seeds", "write_cell"]
 SPEC_FIELDS = {"name": str, "scenario": str, "estimators": list, "seeds": int, "seed_base": int,
                "runs_per_task": int, "max_steps": int, "grid": dict, "cells": list}
@@ -171,12 +172,12 @@ def run_cell(scenario_doc: dict, estimator: str, seeds: tuple[int, ...], overrid
     for seed in seeds:
         log = closed_loop.run(sc, estimator, seed=seed)
         r = row(log, sc)
-        out = {"cell": key, "scenario": sc.name, "estimator": estimator, "seed": int(seed)}
+        out = {"cell": key, "scenario": sc.run.name, "estimator": estimator, "seed": int(seed)}
         for path, value in overrides:
             out[path] = _scalar(value)
         out.update({k: r[k] for k in METRICS})
-        out["loss_duration_s"] = float(r["loss_steps"] * sc.sample_period)
-        out["max_steps"] = int(sc.max_steps)  # a run that is not a success may just have been cut short
+        out["loss_duration_s"] = float(r["loss_steps"] * sc.run.sample_period)
+        out["max_steps"] = int(sc.run.max_steps)  # a run that is not a success may just have been cut short
         rows.append(out)
     return rows
 
@@ -208,9 +209,9 @@ class SweepStats:
 
 def run_sweep(spec: dict, out: Path, scheduler: str | None = None, workers: int | None = None,
               progress: bool = True, max_cells: int | None = None, client=None) -> SweepStats:
-    """Run (or resume) a sweep into ``out``. ``max_cells`` stops after that many new cells (for tests)."""
-    from dask.distributed import Client, LocalCluster, as_completed
-
+    """Run (or resume) a sweep into ``out``: the cells not on disk, or failing their check, as tasks of
+    :func:`experiments.studies.runner.execute` on Dask (``client``, else one of ``scheduler``, else a
+    LocalCluster of ``workers``). ``max_cells`` stops after that many new cells (for tests)."""
     out = Path(out)
     cells = plan(spec)  # everything is checked before anything runs
     out.mkdir(parents=True, exist_ok=True)
@@ -219,51 +220,40 @@ def run_sweep(spec: dict, out: Path, scheduler: str | None = None, workers: int 
     provenance.write_json(out / "spec.json", spec, sort_keys=True)
     # the scenario as run: the report reads it back, whatever has become of the file since
     provenance.write_json(out / "scenario.json", scenarios.load(spec["scenario"]).source, sort_keys=True)
-    status = {c.key: cell_status(out, c) for c in cells}
-    todo = [c for c in cells if status[c.key] != "ok"]
-    repaired = tuple((c.key, status[c.key]) for c in todo if status[c.key] != "missing")
+    found = runner.split_stored(cells, lambda c: _stored_cell(out, c))
+    todo = [cells[i] for i in found.todo]
+    repaired = tuple((cells[i].key, status) for i, status in found.damaged)
     skipped = len(cells) - len(todo)
     if max_cells is not None:
         todo = todo[:max_cells]
     _write_manifest(out, spec, cells)
-    t0 = time.perf_counter()
-    own_cluster = own_client = None
-    if client is None and todo:
-        if scheduler:
-            client = own_client = Client(scheduler)
-        else:
-            own_cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                       processes=True, dashboard_address=None)
-            client = own_client = Client(own_cluster)
     computed = runs = 0
-    try:
+    with provenance.Timer() as took:
         if todo:
-            futures = [client.submit(run_cell, c.scenario, c.estimator, c.seeds, c.overrides, c.key, key=f"cell-{c.key}",
-                                     retries=3) for c in todo]
-            by_key = {f.key: c for f, c in zip(futures, todo)}
-            bar = None
-            if progress:
-                from tqdm import tqdm
-
-                bar = tqdm(total=len(futures), desc="sweep", unit="cell")
-            for fut in as_completed(futures):
-                rows = fut.result()
-                write_cell(out, by_key[fut.key], rows)
-                computed += 1
-                runs += len(rows)
-                if bar is not None:
-                    bar.update()
+            bar = runner.progress_bar(len(todo), "sweep", "cell", progress)
+            tasks = [(c.scenario, c.estimator, c.seeds, c.overrides, c.key) for c in todo]
+            keys = [f"cell-{c.key}" for c in todo]  # "Compute Failed  Key: cell-<key>" in a worker's log names the cell
+            with closing(runner.execute(run_cell, tasks, "dask", workers=workers, client=client, scheduler=scheduler,
+                                        keys=keys)) as finished:  # closed on an error: its own cluster too
+                for i, rows in finished:
+                    write_cell(out, todo[i], rows)
+                    computed += 1
+                    runs += len(rows)
+                    if bar is not None:
+                        bar.update()
             if bar is not None:
                 bar.close()
-    finally:
-        if own_client is not None:  # a client made here, for a LocalCluster or a scheduler's address
-            own_client.close()
-        if own_cluster is not None:
-            own_cluster.close()
-    stats = SweepStats(len(cells), skipped, computed, runs, time.perf_counter() - t0, repaired)
+    stats = SweepStats(len(cells), skipped, computed, runs, took.seconds, repaired)
     if all(cell_is_complete(out, c) for c in cells):
         table(out, cells).to_csv(out / "table.csv", index=False)
     return stats
+
+
+def _stored_cell(out: Path, cell: Cell) -> tuple[Cell | None, str | None]:
+    """A cell as :func:`experiments.studies.runner.split_stored` checks it: reused when its file verifies,
+    recomputed silently when there is none, recomputed and said when it fails its check."""
+    status = cell_status(out, cell)
+    return (cell, None) if status == "ok" else (None, None if status == "missing" else status)
 
 
 def _remove_report(out: Path) -> None:
@@ -322,89 +312,9 @@ def report(out: Path, allow_partial: bool = False) -> list[Path]:
     paths = [dest / "aggregate.csv", dest / "table.csv"]
     agg.to_csv(paths[0], index=False)
     df.to_csv(paths[1], index=False)
-    return paths + _figures(df, params, dest)
+    from experiments.plots.sweeps import sweep_figures
 
-
-def cut_short(df) -> int:
-    """How many runs of the table stopped at their ``max_steps`` without reaching the goal."""
-    if "max_steps" not in df:
-        return 0
-    return int(((~df["success"].astype(bool)) & (df["steps"] >= df["max_steps"])).sum())
-
-
-_STYLES = ("-", "--", ":", "-.")
-
-
-def _series(df, x: str, params: list[str]):
-    """The lines of one figure: per estimator and, against the occlusion duration, per level of every other
-    parameter that varies (pooled, two noise levels would make one band from round-off to pixels)."""
-    others = [p for p in params if x == "loss_duration_s" and df[p].nunique(dropna=False) > 1
-              and not _sets_the_duration(df, p)]
-    levels = sorted({tuple(r) for r in df[others].itertuples(index=False)}, key=str) if others else [()]
-    for name, sub in df.groupby("estimator"):
-        for j, level in enumerate(levels):
-            part = sub
-            for p, v in zip(others, level):
-                part = part[part[p].isna()] if v != v else part[part[p] == v]
-            if len(part):
-                label = ", ".join([name] + [f"{p.split('.')[-1]} = {v:g}" if isinstance(v, float)
-                                            else f"{p.split('.')[-1]} = {v}" for p, v in zip(others, level)])
-                yield label, name, _STYLES[j % len(_STYLES)], part
-
-
-def _sets_the_duration(df, p: str) -> bool:
-    """True if ``p`` shapes the occlusion itself (a failure window's field, or one value per duration): a
-    line per value would repeat the x axis."""
-    if p.startswith("failures."):
-        return True
-    durations = df.assign(_d=np.round(df["loss_duration_s"].to_numpy(dtype=float), 6)).groupby(p, dropna=False)["_d"]
-    return bool((durations.nunique(dropna=False) == 1).all())
-
-
-def _points(sub, x: str):
-    if x == "loss_duration_s":  # measured per run: bin it
-        keys = np.unique(np.round(sub[x].to_numpy(), 6))
-        return keys, [sub[np.isclose(sub[x], e)] for e in keys]
-    g = sub.groupby(x)
-    keys = np.array(list(g.groups))
-    return keys, [g.get_group(k) for k in keys]
-
-
-def _figures(df, params: list[str], dest: Path) -> list[Path]:
-    from experiments.plots.style import estimator_color, pyplot, save_figure
-
-    plt = pyplot()
-    paths = []
-    short = cut_short(df)
-    axes_x = [("loss_duration_s", "occlusion duration [s]")] + [(p, p) for p in params]  # plan() refuses that name
-    for x, label in axes_x:
-        fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.8))
-        for text, name, style, sub in _series(df, x, params):
-            keys, groups = _points(sub, x)
-            stats = [grp["rms_s_error_px"] for grp in groups]
-            med = [np.nanmedian(s) for s in stats]
-            lo = [np.nanpercentile(s, 5) for s in stats]
-            hi = [np.nanpercentile(s, 95) for s in stats]
-            (line,) = ax.plot(keys, np.maximum(med, 1e-16), "o" + style, label=text, color=estimator_color(name))
-            ax.fill_between(keys, np.maximum(lo, 1e-16), np.maximum(hi, 1e-16), color=line.get_color(), alpha=0.15)
-            ax2.plot(keys, [grp["success"].mean() for grp in groups], "o" + style, label=text, color=line.get_color())
-        if np.isfinite(df["rms_s_error_px"].to_numpy(dtype=float)).any():
-            ax.set_yscale("log")
-        else:  # every run without image loss: nothing to put on a log axis
-            ax.text(0.5, 0.5, "no image loss in these runs", transform=ax.transAxes, ha="center", fontsize=9)
-        ax.set_xlabel(label)
-        ax.set_ylabel("RMS ||s - s~|| in the loss [px] (median, 5-95 %)")
-        ax2.set_xlabel(label)
-        ax2.set_ylabel("success rate")
-        ax2.set_ylim(-0.05, 1.05)
-        if short:  # success 0 because the runs were cut short is not the estimator's failure
-            ax2.text(0.02, 0.5, f"{short} of {len(df)} runs stopped at max_steps\nbefore reaching the goal",
-                     transform=ax2.transAxes, fontsize=8, va="center")
-        for a in (ax, ax2):
-            a.grid(True, alpha=0.3)
-        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)  # below: the data stay clear
-        paths.extend(save_figure(fig, dest, "sweep_" + x.replace(".", "_")))
-    return paths
+    return paths + sweep_figures(df, params, dest)
 
 
 def main(args) -> int:

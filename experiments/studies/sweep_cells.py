@@ -117,3 +117,10 @@ def table(out: Path, cells: list[Cell] | None = None):
         return pd.DataFrame()
     df = pd.concat(frames)  # the index is dropped below; a sort on several columns is always stable
     return df.sort_values(["estimator", "cell", "seed"]).reset_index(drop=True)
+
+
+def cut_short(df) -> int:
+    """How many runs of the table stopped at their ``max_steps`` without reaching the goal."""
+    if "max_steps" not in df:
+        return 0
+    return int(((~df["success"].astype(bool)) & (df["steps"] >= df["max_steps"])).sum())
