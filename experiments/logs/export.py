@@ -49,17 +49,17 @@ def _columns(log: RunLog, px: float) -> dict[str, np.ndarray]:
 def _config(sc, log: RunLog, fmt: str, run_dir: Path, with_images: bool = False) -> dict:
     doc = {k: dict(v) for k, v in configs.DEFAULTS.items()}
     g, f = sc.model_geometry()  # what the robot's model believes (calibration errors included)
-    cam = sc.camera.camera
+    cam = sc.robot.camera.camera
     # focal_px / f must stay the run's pixels per unit (the features are the camera's, in pixels), while f is
     # the believed one the estimators are given: with an f calibration error the two f differ
     doc["geometry"] = {"Dx": g.Dx, "Cx": g.Cx, "Cy": g.Cy, "f": f, "focal_px": cam.focal_px * f / cam.f}
     # each message at t_k carries the encoders' mean over the period that ends there, on the features' clock
     doc["velocity"] = {**doc["velocity"], "mean": "stamped"}
     doc["pan"] = {**doc["pan"], "rate": "stamped"}
-    if sc.depth == "fixed":
-        doc["depth"] = {"source": "fixed", "value": float(sc.depth_guess)}
+    if sc.controller.depth is scenarios.DepthMode.FIXED:
+        doc["depth"] = {"source": "fixed", "value": float(sc.controller.depth_guess)}
     if with_images:  # the frames' principal point in ROS's convention (pixel j centred on j) and the marker
-        m = sc.landmark.marker
+        m = sc.scene.landmark.marker
         doc["geometry"].update(cx=cam.width / 2 - 0.5, cy=cam.height / 2 - 0.5)
         doc["marker"] = {"dictionary": m.dictionary, "id": m.id, "size_m": m.size}
         # the marker's depths (solvePnP from its size) scatter by about 1 % (measured: RMS 0.45 %, max 1.3 % at
@@ -81,7 +81,7 @@ def _write_bag(out: Path, cols: dict, sc, n: int, fmt: str, joint: str, topics: 
 
         plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
         writer, serialize = Writer(out, version=9, storage_plugin=plugin), ts.serialize_cdr
-    cam = sc.camera.camera
+    cam = sc.robot.camera.camera
     with writer:
         conns = {key: writer.add_connection(topics[key], msgtype, typestore=ts) for key, msgtype in (
             ("odometry", "nav_msgs/msg/Odometry"), ("joint_states", "sensor_msgs/msg/JointState"),
@@ -143,12 +143,12 @@ def export_run(run_dir: Path, out: Path, fmt: str = "ros2", with_images: bool = 
                                f"mcap or ros1), got --format {fmt}")
     log = RunLog.load(run_dir / "log.npz")
     sc = scenarios.from_dict(provenance.read_json(run_dir / "log.json", strict=False)["config"])  # the scenario as run
-    if with_images and sc.landmark.marker is None:
-        raise configs.LogError(f"--images: the run's scenario {sc.name!r} has no [landmark.marker]: the frames are "
+    if with_images and sc.scene.landmark.marker is None:
+        raise configs.LogError(f"--images: the run's scenario {sc.run.name!r} has no [landmark.marker]: the frames are "
                                "written for a marker, whose corners a replay finds in them")
     if with_images:
         opencv()  # its absence named before any file is written
-    cols = _columns(log, sc.camera.camera.pixels_per_unit)
+    cols = _columns(log, sc.robot.pixels_per_unit)
     doc = _config(sc, log, fmt, run_dir, with_images)
     out.parent.mkdir(parents=True, exist_ok=True)
     if fmt in ("csv", "parquet"):
@@ -165,8 +165,19 @@ def export_run(run_dir: Path, out: Path, fmt: str = "ros2", with_images: bool = 
     return [out, side]
 
 
+def add_arguments(p) -> None:
+    """``visloss export``'s arguments."""
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a folder with log.npz and log.json (from `visloss run` or compare's runs/)")
+    # dest out_file: dispatch's check of a results folder (args.out) does not fit a log file; export checks it
+    p.add_argument("--out", dest="out_file", metavar="OUT", required=True,
+                   help="the bag (a folder for ROS 2), .bag, .csv or .parquet file to write (never overwritten)")
+    p.add_argument("--format", choices=["ros2", "mcap", "ros1", "csv", "parquet"], default="ros2",
+                   help="ros2 (sqlite3 storage), mcap (ROS 2, MCAP storage), ros1, csv or parquet (default ros2)")
+    p.add_argument("--images", action="store_true", help="the camera's frames too (PNG CompressedImage; a marker's run)")
+
+
 def main(args) -> int:
-    paths = export_run(Path(args.run_dir), Path(args.out_file), args.format, getattr(args, "images", False))
-    print(f"wrote {paths[0]} ({args.format}{', with images' if getattr(args, 'images', False) else ''}) and {paths[1]}")
+    paths = export_run(Path(args.run_dir), Path(args.out_file), args.format, args.images)
+    print(f"wrote {paths[0]} ({args.format}{', with images' if args.images else ''}) and {paths[1]}")
     return 0
 

@@ -40,14 +40,15 @@ def frames(sc, log):
     """Per step ``k``, the frame ``rgb (H, W, 3)`` the run's camera saw (see the module docstring)."""
     from robot.sim.render import layout_of, render
 
-    cam = sc.camera.camera
-    layout = layout_of(sc.landmark)
+    cam = sc.robot.camera.camera
+    layout = layout_of(sc.scene.landmark)
     seen = np.asarray(log["visible"], dtype=bool).any(axis=1)
     for k in range(log["t"].size):
         if not seen[k]:
             yield np.zeros((cam.height, cam.width, 3), dtype=np.uint8)
         else:
-            yield render(sc.world, sc.landmark, log["pose"][k], float(log["theta"][k]), sc.geometry, cam, layout=layout)
+            yield render(sc.scene.world, sc.scene.landmark, log["pose"][k], float(log["theta"][k]), sc.robot.geometry,
+                         cam, layout=layout)
 
 
 def decode(msg, topic: str) -> np.ndarray:

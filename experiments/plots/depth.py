@@ -72,9 +72,9 @@ def depth_figure(logs: dict, bands: dict, cons: dict, sc, px: float, names):
     """Four panels: the error of ``Y_1`` and of ``z_1`` with the EKF's 3-sigma band, the depth's
     convergence, and the NEES over the loss."""
     fig, axes = pyplot().subplots(2, 2, figsize=(11, 7.5))
-    n = sc.landmark.n
+    n = sc.scene.landmark.n
     _error_panel(axes[0, 0], 1, "px", px, "Y_1", logs, bands)
     _error_panel(axes[0, 1], 2 * n, "m", 1.0, "z_1", logs, bands)
     _convergence_panel(axes[1, 0], logs, bands, names)
-    _nees_panel(axes[1, 1], cons, sc.sample_period, n)
+    _nees_panel(axes[1, 1], cons, sc.run.sample_period, n)
     return fig

@@ -44,19 +44,19 @@ def default_steps(log: RunLog) -> list[int]:
 
 def frame(scenario: Scenario, log: RunLog, k: int) -> tuple[np.ndarray, ImageMeasurement]:
     """The image at step ``k`` and what the image processing extracts from it."""
-    cam = scenario.camera.camera
-    layout = layout_of(scenario.landmark)
-    image = render(scenario.world, scenario.landmark, log["pose"][k], float(log["theta"][k]), scenario.geometry, cam,
-                   layout=layout)
+    cam = scenario.robot.camera.camera
+    layout = layout_of(scenario.scene.landmark)
+    image = render(scenario.scene.world, scenario.scene.landmark, log["pose"][k], float(log["theta"][k]),
+                   scenario.robot.geometry, cam, layout=layout)
     s_true = np.asarray(log["s"][k], dtype=float)
-    if scenario.landmark.marker is not None:  # a fiducial: its detector's corners
-        return image, extract_marker(image, scenario.landmark.marker, cam)
-    meas = extract(image, scenario.landmark.n, cam, layout, expected=s_true)
+    if scenario.scene.landmark.marker is not None:  # a fiducial: its detector's corners
+        return image, extract_marker(image, scenario.scene.landmark.marker, cam)
+    meas = extract(image, scenario.scene.landmark.n, cam, layout, expected=s_true)
     return image, meas
 
 
 def _overlay(ax, scenario: Scenario, log: RunLog, k: int, image: np.ndarray, meas: ImageMeasurement):
-    cam = scenario.camera.camera
+    cam = scenario.robot.camera.camera
     artists = [ax.imshow(image, interpolation="nearest")]
     s_true = np.asarray(log["s"][k], dtype=float)
     ok = np.isfinite(s_true)

@@ -10,9 +10,9 @@ from robot.sim.world import CircularObstacle, Wall
 
 def draw_map(ax, scenario: Scenario, envelopes: bool = True) -> None:
     """Obstacles (with the envelopes ``xi_-``, ``xi_0``, ``xi_+``) and the landmark, in the floor plane."""
-    env = scenario.control.collision
-    r = scenario.limits.radius
-    for ob in scenario.world.obstacles:
+    env = scenario.controller.control.collision
+    r = scenario.robot.limits.radius
+    for ob in scenario.scene.world.obstacles:
         if isinstance(ob, Wall):
             (x0, y0), (x1, y1) = ob.start, ob.end
             ax.plot([x0, x1], [y0, y1], color="k", lw=3, solid_capstyle="butt")
@@ -37,5 +37,5 @@ def draw_map(ax, scenario: Scenario, envelopes: bool = True) -> None:
                     t = np.linspace(0, 2 * np.pi, 120)
                     rr = ob.radius + dist + r
                     ax.plot(ob.center[0] + rr * np.cos(t), ob.center[1] + rr * np.sin(t), style, color="tab:red", lw=0.8)
-    pts = scenario.landmark.points
+    pts = scenario.scene.landmark.points
     ax.plot(pts[:, 0], pts[:, 1], "s", color="tab:green", ms=4, label="landmark")

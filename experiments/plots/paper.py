@@ -31,7 +31,7 @@ def _map_panel(ax, log, scenario) -> None:
     masked = np.where(lost[:, None], pose[:, :2], np.nan)  # the stretches driven on the reconstruction
     ax.plot(masked[:, 0], masked[:, 1], color="tab:orange", lw=3.2, alpha=0.8, zorder=2)
     ax.plot(*pose[0, :2], "o", color="k", ms=6, zorder=4)
-    ax.plot(*scenario.goal_pose[:2], "*", color="k", ms=12, zorder=4)
+    ax.plot(*scenario.scene.goal_pose[:2], "*", color="k", ms=12, zorder=4)
     handles = [Line2D([], [], color="k", lw=1.2, label="path"),
                Line2D([], [], color="tab:orange", lw=3.2, alpha=0.8, label="image not (fully) available"),
                Line2D([], [], color="tab:red", ls=":", lw=0.8, label="xi_-, xi_+ (robot centre)"),
@@ -52,7 +52,7 @@ def paper_figure(log, scenario, title: str | None = None):
     fig = plt.figure(figsize=(13, 7.5), layout="constrained")  # a twin axis: tight_layout cannot place it
     grid = fig.add_gridspec(3, 2, width_ratios=(1.1, 1.0))
     _map_panel(fig.add_subplot(grid[:, 0]), log, scenario)
-    t, T = log["t"], scenario.sample_period
+    t, T = log["t"], scenario.run.sample_period
     ax_v, ax_mu, ax_e = (fig.add_subplot(grid[i, 1]) for i in range(3))
     for j, (name, color) in enumerate((("v [m/s]", "k"), ("omega [rad/s]", "tab:blue"), ("varpi [rad/s]", "tab:red"))):
         ax_v.plot(t, log["q_applied"][:, j], color=color, lw=1.1, label=name)
@@ -61,7 +61,7 @@ def paper_figure(log, scenario, title: str | None = None):
     ax_mu.plot(t, log["mu_occ"], color="tab:orange", label="mu_occ")
     ax_mu.set_ylim(-0.05, 1.05)
     ax_mu.set_title("(c) risk parameters", fontsize=9)
-    s_err, z_err = estimation_errors(log, scenario.camera.camera.pixels_per_unit)
+    s_err, z_err = estimation_errors(log, scenario.robot.pixels_per_unit)
     ax_e.semilogy(t, np.maximum(s_err, 1e-17), color="tab:blue", label="||s - s~|| [px]")
     ax_z = ax_e.twinx()
     ax_z.semilogy(t, np.maximum(z_err, 1e-17), color="tab:green", ls="--", label="||z - z~|| [m] (right)")
@@ -75,5 +75,5 @@ def paper_figure(log, scenario, title: str | None = None):
     ax_mu.legend(fontsize=7, loc="upper right")
     lines = ax_e.get_lines() + ax_z.get_lines()
     ax_e.legend(lines, [ln.get_label() for ln in lines], fontsize=7, loc="lower right")
-    fig.suptitle(title or f"{scenario.name} with {log.estimator}", fontsize=10)
+    fig.suptitle(title or f"{scenario.run.name} with {log.estimator}", fontsize=10)
     return fig

@@ -32,7 +32,7 @@ def trajectory_figure(log: RunLog, scenario: Scenario, ax=None, label: str | Non
     lost = ~log["visible"].all(axis=1)
     ax.plot(pose[lost, 0], pose[lost, 1], ".", ms=2, color="tab:orange", label="image lost" if fig else None)
     if "goal" not in ax.get_legend_handles_labels()[1]:  # once per map, however many paths are drawn on it
-        ax.plot(*scenario.goal_pose[:2], "*", color="k", ms=10, label="goal")
+        ax.plot(*scenario.scene.goal_pose[:2], "*", color="k", ms=10, label="goal")
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -44,7 +44,7 @@ def trajectory_figure(log: RunLog, scenario: Scenario, ax=None, label: str | Non
 def image_plane_figure(log: RunLog, scenario: Scenario):
     """The features' paths in the image; orange where they were reconstructed while the image was lost."""
     fig, ax = _pyplot().subplots(figsize=(5.5, 4.5))
-    cam = scenario.camera.camera
+    cam = scenario.robot.camera.camera
     pix = cam.to_pixels(log["s"])
     s_star = cam.to_pixels(scenario.desired_features()[0])
     for i in range(pix.shape[1]):
@@ -71,7 +71,7 @@ def velocities_figure(log: RunLog, scenario: Scenario):
         axes[j].plot(log["t"], log["q_cmd"][:, j], label="commanded")
         axes[j].plot(log["t"], log["q_applied"][:, j], "--", label="applied")
         axes[j].set_ylabel(f"{name} [{unit}]")
-        shade_losses(axes[j], log, scenario.sample_period)
+        shade_losses(axes[j], log, scenario.run.sample_period)
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t [s]")
     return fig
@@ -82,7 +82,7 @@ def risk_figure(log: RunLog, scenario: Scenario):
     fig, ax = _pyplot().subplots(figsize=(7, 3))
     ax.plot(log["t"], log["mu_coll"], label="mu_coll")
     ax.plot(log["t"], log["mu_occ"], label="mu_occ")
-    shade_losses(ax, log, scenario.sample_period)
+    shade_losses(ax, log, scenario.run.sample_period)
     ax.set_xlabel("t [s]")
     ax.set_ylim(-0.05, 1.05)
     ax.legend(fontsize=8)
@@ -91,12 +91,12 @@ def risk_figure(log: RunLog, scenario: Scenario):
 
 def estimation_error_figure(log: RunLog, scenario: Scenario):
     """``||s - s~||`` and ``||z - z~||`` against time (log scale), losses shaded."""
-    s_err, z_err = estimation_errors(log, scenario.camera.camera.pixels_per_unit)
+    s_err, z_err = estimation_errors(log, scenario.robot.pixels_per_unit)
     fig, axes = _pyplot().subplots(2, 1, figsize=(7, 5), sharex=True)
     for ax, err, lab in ((axes[0], s_err, "||s - s~|| [px]"), (axes[1], z_err, "||z - z~|| [m]")):
         ax.semilogy(log["t"], np.maximum(err, 1e-17))
         ax.set_ylabel(lab)
-        shade_losses(ax, log, scenario.sample_period)
+        shade_losses(ax, log, scenario.run.sample_period)
     axes[-1].set_xlabel("t [s] (shaded: image not fully available)")
     return fig
 
@@ -127,12 +127,12 @@ def comparison_figure_jobs(logs: dict, scenario_list: list[Scenario], rows: list
     by side (module-level functions travel to it by name)."""
     jobs = []
     for sc in scenario_list:
-        runs = [(name, log) for (scn, name), log in logs.items() if scn == sc.name]
+        runs = [(name, log) for (scn, name), log in logs.items() if scn == sc.run.name]
         if runs:
-            jobs.append((f"errors_{sc.name}", _errors_figure, (runs, sc)))
-            jobs.append((f"trajectories_{sc.name}", _trajectories_figure, (runs, sc)))
+            jobs.append((f"errors_{sc.run.name}", _errors_figure, (runs, sc)))
+            jobs.append((f"trajectories_{sc.run.name}", _trajectories_figure, (runs, sc)))
             if "exact" in dict(runs):
-                jobs.append((f"paper_layout_{sc.name}", paper_figure, (dict(runs)["exact"], sc)))
+                jobs.append((f"paper_layout_{sc.run.name}", paper_figure, (dict(runs)["exact"], sc)))
     jobs.append(("bars", _bars_figure, (rows,)))
     return jobs
 
@@ -178,14 +178,14 @@ def _errors_figure(runs: list, sc: Scenario):
     """Every estimator's ``||s - s~||`` while lost; estimators whose curves coincide within 1 % share one line
     and one legend entry (the point: whether the method matters at all), aborted runs end in a cross."""
     plt = _pyplot()
-    px = sc.camera.camera.pixels_per_unit
+    px = sc.robot.pixels_per_unit
     curves = {}
     for name, log in runs:
         s_err, _ = estimation_errors(log, px)
         curves[name] = np.where(~log["visible"].all(axis=1), np.maximum(s_err, 1e-16), np.nan)
     by = dict(runs)
     fig, ax = plt.subplots(figsize=(9.5, 4.5))
-    shade_losses(ax, runs[0][1], sc.sample_period)
+    shade_losses(ax, runs[0][1], sc.run.sample_period)
     groups = coinciding(curves, rtol=0.01, atol=1e-14)
     for g in groups:
         log = by[g[0]]
@@ -202,7 +202,7 @@ def _errors_figure(runs: list, sc: Scenario):
                 transform=ax.transAxes, fontsize=8)
     ax.set_xlabel("t [s] (shaded: image not fully available)")
     ax.set_ylabel("||s - s~|| [px] while lost")
-    ax.set_title(f"{sc.name}: reconstruction error of every estimator")
+    ax.set_title(f"{sc.run.name}: reconstruction error of every estimator")
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return fig
@@ -226,7 +226,7 @@ def _trajectories_figure(runs: list, sc: Scenario):
         ax.plot(lost[:, 0], lost[:, 1], lw=4.5, alpha=0.35, color=color)
         handles.append(Line2D([], [], color=color, lw=1.3, label=", ".join(g) if len(g) < 5 else
                               f"{', '.join(g[:3])} and {len(g) - 3} more"))
-    ax.plot(*sc.goal_pose[:2], "*", color="k", ms=11)
+    ax.plot(*sc.scene.goal_pose[:2], "*", color="k", ms=11)
     handles += [Line2D([], [], color="0.5", lw=4.5, alpha=0.35, label="thick: image not fully available"),
                 Line2D([], [], color="tab:red", ls=":", lw=0.8, label="xi_-, xi_+ (robot centre)"),
                 Line2D([], [], color="tab:red", ls="--", lw=0.8, label="xi_0"),
@@ -236,7 +236,7 @@ def _trajectories_figure(runs: list, sc: Scenario):
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{sc.name}: trajectories (paths within 1 cm of each other share a line)")
+    ax.set_title(f"{sc.run.name}: trajectories (paths within 1 cm of each other share a line)")
     return fig
 
 

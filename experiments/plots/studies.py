@@ -167,7 +167,7 @@ def ablation_figure(runs: dict, rows: list[dict]):
             # where the run ended: a cross at a collision, a circle where the task was lost
             if r["collided"] or not r["success"]:
                 ax.plot(*pose[-1, :2], "x" if r["collided"] else "o", color=color, ms=8, mew=2, mfc="none")
-        ax.plot(*sc.goal_pose[:2], "*", color="k", ms=10)
+        ax.plot(*sc.scene.goal_pose[:2], "*", color="k", ms=10)
         ax.set_title(f"{name} (exact estimator); * goal", fontsize=9)
         ax.set_aspect("equal")
         ax.set_xlabel("x [m]")

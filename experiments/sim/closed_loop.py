@@ -53,24 +53,25 @@ class _Loop:
         self.sc, self.rng = scenario, rng
         model, f_model = scenario.model_geometry()  # what the robot believes (calibration errors)
         self.s_star, z_star = scenario.desired_features()
-        self.controller = SwitchingController(est, self.s_star, z_star, model, f_model, scenario.control)
+        self.controller = SwitchingController(est, self.s_star, z_star, model, f_model, scenario.controller.control)
         # One untimed propagate, as the loop will call it (propagate is pure): a first call's one-off
         # cost (JAX compiling its kernel, ~1 s) is not the estimator's time per step.
         self.controller.estimator.propagate(np.concatenate([self.s_star, z_star]), np.zeros(3),
-                                            float(scenario.start_pan), float(scenario.sample_period))
+                                            float(scenario.scene.start_pan), float(scenario.run.sample_period))
         # the projector on range(L(s*)): the part of the error eq. (7) can servo away
         self.servoable = interaction_matrix(self.s_star, z_star, f_model) @ self.controller.L_star_pinv
         self.cstate = self.controller.initial_state()
-        self.platform = PlatformState(scenario.start_pose.astype(float), float(scenario.start_pan), np.zeros(3))
-        self.encoders = Encoders(scenario.encoders)
+        start = scenario.scene
+        self.platform = PlatformState(start.start_pose.astype(float), float(start.start_pan), np.zeros(3))
+        self.encoders = Encoders(scenario.robot.encoders)
         self.track = None  # the obstacle being avoided, from the sonar ranges and the odometry only
-        self.tracker = scenario.sonar.tracker()
+        self.tracker = scenario.robot.sonar.tracker()
         self.depth = DepthSource(scenario, bool(getattr(est, "learns_depth", False)))
-        self.px = scenario.camera.camera.pixels_per_unit
-        if scenario.measurement == "image":
+        self.px = scenario.robot.pixels_per_unit
+        if scenario.run.measurement.renders:
             from robot.sim.image_pipeline import observe_image as observe
         else:
-            observe = type(scenario.camera).observe
+            observe = type(scenario.robot.camera).observe
         self.observe = observe
         self.rows: dict[str, list] = {k: [] for k in LOG_KEYS}
         self.times = {"simulator": 0.0, "controller": 0.0, "estimator": 0.0}
@@ -79,15 +80,17 @@ class _Loop:
     def sense(self, k: int):
         """The camera, the sonar ring and the pan encoder read the true state; the depth source answers."""
         sc, p = self.sc, self.platform
+        robot, scene = sc.robot, sc.scene
         hidden = self.hand_from is not None and k >= self.hand_from
-        obs = self.observe(sc.camera, sc.world, sc.landmark, p.pose, p.theta, sc.geometry, k, self.rng, hidden)
+        obs = self.observe(robot.camera, scene.world, scene.landmark, p.pose, p.theta, robot.geometry, k, self.rng,
+                           hidden)
         if not (obs.z_true > 0).all():
             # A landmark point went behind the camera: it has no image any more, the task is lost.
             self.aborted = f"step {k}: a landmark point is behind the camera"
             return None
-        sonar = sc.sonar.read(sc.world, p.pose, sc.limits.radius, self.rng)
-        seen, self.track = track_obstacle(self.track, sonar.ranges, sc.sonar.bearings(), sc.limits.radius, self.tracker,
-                                          sc.sample_period)
+        sonar = robot.sonar.read(scene.world, p.pose, robot.limits.radius, self.rng)
+        seen, self.track = track_obstacle(self.track, sonar.ranges, robot.sonar.bearings(), robot.limits.radius,
+                                          self.tracker, sc.run.sample_period)
         theta_meas = self.encoders.read_pan(p.theta, self.rng)
         depth = self.depth.observe(obs)
         return obs, seen, SensorInput(obs.s, obs.visible, depth, seen.d_coll, seen.alpha, obs.d_occ, theta_meas)
@@ -109,9 +112,9 @@ class _Loop:
 
         Returns False when a reconstruction put a point behind the camera (the run aborts).
         """
-        sc, T = self.sc, self.sc.sample_period
+        sc, T = self.sc, self.sc.run.sample_period
         # The actual period jitters around the nominal one, which is all the estimator knows.
-        T_actual = actual_period(T, sc.sample_period_jitter, self.rng)
+        T_actual = actual_period(T, sc.run.sample_period_jitter, self.rng)
         self.platform = self.platform.advance(applied, T_actual)
         q_meas = self.encoders.read_velocity(applied, self.rng)
         self.t += T_actual
@@ -133,17 +136,18 @@ class _Loop:
         """The hand occlusion's trigger (Fig. 6), then whether the robot believes the task done from the
         features ``s_est`` it used this step."""
         sc = self.sc
-        if sc.hand_occlusion is not None and self.hand_from is None:
+        if sc.scene.hand_occlusion is not None and self.hand_from is None:
             # Fig. 6: the hand comes as the control switches back from the avoidance.
             self.engaged_once |= mu_coll >= 0.5
             if self.engaged_once and mu_coll < 0.5:
-                self.hand_from = k + 1 + sc.hand_occlusion.delay_steps
+                self.hand_from = k + 1 + sc.scene.hand_occlusion.delay_steps
         # The robot stops when it believes the task done (its estimate at s*); success is then judged on
         # the true features, which differ under a hand occlusion by the estimation error. Only the part
         # of the error in the range of L(s*) can be servoed away (eq. 7): noise in the last measurement
         # leaves a residual outside it that no camera motion removes.
         believed_px = float(np.linalg.norm(self.servoable @ (s_est - self.s_star)) * self.px)
-        self.settled = self.settled + 1 if believed_px < (sc.stop_threshold_px or sc.success_threshold_px) else 0
+        stop_px = sc.controller.stop_threshold_px or sc.run.success_threshold_px
+        self.settled = self.settled + 1 if believed_px < stop_px else 0
         return self.settled >= SETTLE_STEPS
 
     def step(self, k: int) -> bool:
@@ -155,11 +159,11 @@ class _Loop:
             return False
         obs, sonar, sensors = sensed
         c1 = time.perf_counter()
-        out, self.cstate = self.controller.command(self.cstate, sensors, sc.sample_period)
+        out, self.cstate = self.controller.command(self.cstate, sensors, sc.run.sample_period)
         s_est = split_psi(self.cstate.estimate.psi)[0]  # the estimate used this step (predict replaces it)
         c2 = time.perf_counter()
-        applied = sc.limits.apply(out.command, self.platform.qdot, sc.sample_period)
-        clearance = sc.world.clearance(self.platform.pose[:2], sc.limits.radius)
+        applied = sc.robot.limits.apply(out.command, self.platform.qdot, sc.run.sample_period)
+        clearance = sc.scene.world.clearance(self.platform.pose[:2], sc.robot.limits.radius)
         self.record(obs, sonar, out, applied, clearance, sensors.theta)
         if clearance <= 0:
             self.rows["q_measured"].append(np.full(3, np.nan))
@@ -175,20 +179,20 @@ class _Loop:
         arrays = {k: np.asarray(v) for k, v in self.rows.items()}
         steps = arrays["t"].size
         timing = {f"{k}_us_per_step": 1e6 * v / steps for k, v in self.times.items()}
-        return RunLog(self.sc.name, label, seed, arrays, timing, self.aborted)
+        return RunLog(self.sc.run.name, label, seed, arrays, timing, self.aborted)
 
 
 def run(scenario: Scenario, estimator="exact", seed: int | None = None, progress: bool = False) -> RunLog:
     """One closed-loop run of ``scenario`` with ``estimator`` (a registered name or an instance)."""
-    seed = scenario.seed if seed is None else seed
+    seed = scenario.run.seed if seed is None else seed
     est = create_estimator(scenario, estimator) if isinstance(estimator, str) else estimator
     label = estimator if isinstance(estimator, str) else (type(est).name or type(est).__name__)
     loop = _Loop(scenario, est, np.random.default_rng(seed))
-    steps = range(scenario.max_steps)
+    steps = range(scenario.run.max_steps)
     if progress:
         from tqdm import tqdm
 
-        steps = tqdm(steps, desc=f"{scenario.name}/{label}", unit="step", leave=False)
+        steps = tqdm(steps, desc=f"{scenario.run.name}/{label}", unit="step", leave=False)
     for k in steps:
         if not loop.step(k):
             break

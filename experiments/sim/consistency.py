@@ -55,7 +55,8 @@ def exp_like_source(**top) -> dict:
 
 def start_depth(sc: scenarios.Scenario) -> float:
     """Mean true depth of the landmark's points at the start pose (m)."""
-    return float(camera_coordinates(sc.landmark.points, sc.start_pose, sc.start_pan, sc.geometry)[:, 2].mean())
+    scene = sc.scene
+    return float(camera_coordinates(scene.landmark.points, scene.start_pose, scene.start_pan, sc.robot.geometry)[:, 2].mean())
 
 
 class RecordingFilter(Estimator):
@@ -193,16 +194,16 @@ def open_loop_consistency(runs: int = 20, visible_steps: int = 200, loss_steps: 
     ``guess_factor`` times the true start depth).
     """
     sc = scenarios.load("exp-like")
-    jitter = sc.sample_period_jitter if jitter is None else float(jitter)
+    jitter = sc.run.sample_period_jitter if jitter is None else float(jitter)
     options.setdefault("period_jitter_std", jitter)
     rng = np.random.default_rng(seed)
-    T, n = sc.sample_period, sc.landmark.n
-    enc_model = dataclasses.replace(sc.encoders, delay_fraction=delay_fraction, drift=tuple(drift))
+    T, n = sc.run.sample_period, sc.scene.landmark.n
+    enc_model = dataclasses.replace(sc.robot.encoders, delay_fraction=delay_fraction, drift=tuple(drift))
     motion = synthetic_motion(T, (visible_steps + loss_steps) * T, pose0=(-1.0, 0.3, 0.0), theta0=0.0)
     guess = guess_factor * float(_truth(sc, motion.pose0, motion.theta0)[2 * n :].mean())
     nees, nis, conv = [], [], []
     for _ in range(runs):
-        est = _estimators.create(estimator, geometry=sc.geometry, f=sc.f, delay_fraction=delay_fraction,
+        est = _estimators.create(estimator, geometry=sc.robot.geometry, f=sc.robot.f, delay_fraction=delay_fraction,
                                  depth_guess=guess, **options)
         e_run, converged_at = _open_loop_run(sc, est, motion, Encoders(enc_model), rng, visible_steps, depth,
                                              jitter, nis)
@@ -217,14 +218,14 @@ def open_loop_consistency(runs: int = 20, visible_steps: int = 200, loss_steps: 
 
 
 def _truth(sc, pose, theta) -> np.ndarray:
-    return join_psi(*project(sc.landmark.points, pose, theta, sc.geometry, sc.f))
+    return join_psi(*project(sc.scene.landmark.points, pose, theta, sc.robot.geometry, sc.robot.f))
 
 
 def _open_loop_run(sc, est, motion, enc, rng, visible_steps: int, depth: str, jitter: float, nis: list):
     """One run of :func:`open_loop_consistency`: the NEES of each lost step and when the depth converged;
     appends each update's ``(nis, dof)`` to ``nis``."""
-    T, n = sc.sample_period, sc.landmark.n
-    noise = sc.camera.feature_noise_px / sc.camera.camera.pixels_per_unit
+    T, n = sc.run.sample_period, sc.scene.landmark.n
+    noise = sc.robot.camera.feature_noise_px / sc.robot.pixels_per_unit
     pose, theta = motion.pose0.copy(), motion.theta0
     state, e_run, converged_at = None, [], None
     for k in range(motion.qdot.shape[0]):

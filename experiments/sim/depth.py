@@ -17,21 +17,19 @@ from __future__ import annotations
 import numpy as np
 
 from estimators.base import Measurement
+from experiments.sim.parts import DepthMode
 from experiments.sim.tuning import create_estimator
 from robot.landmark import split_psi
-
-DEPTH_OPTIONS = ("oracle", "fixed", "ekf")
-
 
 class DepthSource:
     """The depths handed to the controller each step, and the companion EKF behind ``depth = "ekf"``."""
 
     def __init__(self, scenario, learns_depth: bool):
-        self.kind = scenario.depth
-        self.guess = scenario.depth_guess
-        self.n = scenario.landmark.n
-        self.learns = self.kind == "ekf" and learns_depth
-        self.companion = create_estimator(scenario, "ekf") if self.kind == "ekf" and not self.learns else None
+        self.kind = DepthMode(scenario.controller.depth)
+        self.guess = scenario.controller.depth_guess
+        self.n = scenario.scene.landmark.n
+        self.learns = self.kind.learns and learns_depth
+        self.companion = create_estimator(scenario, "ekf") if self.kind.learns and not self.learns else None
         self.state = None
 
     def observe(self, obs) -> np.ndarray | None:
@@ -44,7 +42,7 @@ class DepthSource:
                 self.state = self.companion.update(self.state, seen)
         if not obs.visible.any() or self.learns:
             return None
-        if self.kind == "fixed":
+        if self.kind is DepthMode.FIXED:
             return np.full(self.n, self.guess)
         if self.companion is not None:
             return split_psi(self.state.psi)[1].copy()

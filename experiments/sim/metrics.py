@@ -109,8 +109,8 @@ def run_metrics(log, scenario) -> dict:
     scenario's ``success_threshold_px`` of ``s*``. ``entered_d_minus``: the clearance fell below the
     collision envelope's ``d-``.
     """
-    success_threshold_px, d_minus = scenario.success_threshold_px, scenario.control.collision.minus
-    pixels_per_unit = scenario.camera.camera.pixels_per_unit
+    success_threshold_px, d_minus = scenario.run.success_threshold_px, scenario.controller.control.collision.minus
+    pixels_per_unit = scenario.robot.pixels_per_unit
     clearance = log["clearance"]
     collided = bool(clearance.min() <= 0)
     final = float(log["feature_error_px"][-1])

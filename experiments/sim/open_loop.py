@@ -39,7 +39,8 @@ class ErrorSources:
     @classmethod
     def of(cls, scenario: Scenario) -> "ErrorSources":
         """The error sources of a scenario (its camera noise, encoders, jitter and calibration)."""
-        return cls(scenario.camera.feature_noise_px, scenario.encoders, scenario.sample_period_jitter, scenario.calibration)
+        robot = scenario.robot
+        return cls(robot.camera.feature_noise_px, robot.encoders, scenario.run.sample_period_jitter, robot.calibration)
 
 
 @dataclass(frozen=True)
@@ -73,8 +74,8 @@ def loss_motion(scenario: Scenario, steps: int, pad: bool = False) -> Motion:
     windows = loss_windows(log["visible"])
     start, length = windows[-1] if windows else (0, log.steps)
     if not pad:
-        return motion_from_log(log, start, min(length, steps), scenario.sample_period)
-    motion = motion_from_log(log, start, steps, scenario.sample_period)
+        return motion_from_log(log, start, min(length, steps), scenario.run.sample_period)
+    motion = motion_from_log(log, start, steps, scenario.run.sample_period)
     if motion.qdot.shape[0] < steps:
         motion = dataclasses.replace(motion, qdot=np.vstack([motion.qdot, np.zeros((steps - motion.qdot.shape[0], 3))]))
     return motion
@@ -89,12 +90,12 @@ def reconstruct(scenario: Scenario, estimator, motion: Motion, sources: ErrorSou
     """
     rng = np.random.default_rng(seed)
     K, B = motion.qdot.shape[0], draws
-    geometry, f = scenario.geometry, scenario.f
+    geometry, f = scenario.robot.geometry, scenario.robot.f
     model, f_model = sources.calibration.apply(geometry, f)
     est = _estimators.create(estimator, geometry=model, f=f_model) if isinstance(estimator, str) else estimator
-    px = scenario.camera.camera.pixels_per_unit
-    pts = scenario.landmark.points
-    n = scenario.landmark.n
+    px = scenario.robot.pixels_per_unit
+    pts = scenario.scene.landmark.points
+    n = scenario.scene.landmark.n
 
     pose = np.tile(motion.pose0, (B, 1))
     theta = np.full(B, motion.theta0)

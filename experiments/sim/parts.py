@@ -156,7 +156,8 @@ def _depth_guess(key, value, fields):
     if value is not None and not (math.isfinite(value) and value > 0):
         raise ScenarioError(f"{key} must be a depth > 0 metres, got {number(value)}")
     if fields["depth"].needs_guess and value is None:
-        raise ScenarioError(f"depth = {fields['depth'].value!r} needs depth_guess (the guessed depth of the landmark, metres)")
+        raise ScenarioError(f"depth = {fields['depth'].value!r} needs depth_guess (the guessed depth of the landmark, "
+                            "metres)")
     return value
 
 
@@ -186,6 +187,9 @@ class Run:
         MeasurementMode.GEOMETRIC, range=", ".join(MEASUREMENTS), kind=str, check=one_of(MeasurementMode),
         doc="exact projections (with noise), or rendered frames through the pipeline of Fig. 5")
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "measurement", MeasurementMode(self.measurement))  # a mode object, also from a string
+
 
 @dataclass(frozen=True)
 class Controller:
@@ -199,6 +203,9 @@ class Controller:
     stop_threshold_px: float | None = declared(
         None, unit="px", range="> 0", check=_stop,
         doc="the robot stops when it believes its features this close to s* (default: the success threshold)")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "depth", DepthMode(self.depth))  # a mode object, also from a string
 
 
 @dataclass(frozen=True)

@@ -55,12 +55,12 @@ from experiments.sim.parts import (  # noqa: F401  (the modes and the parts: thi
     declaration, read_top_level, top_level,
 )
 from experiments.sim.scenario_tables import ScenarioWarning  # noqa: F401  (this module's warning)
-from experiments.sim.toml_values import ScenarioError, coerce as _coerce  # noqa: F401  (ScenarioError: this module's error)
+from experiments.sim.toml_values import ScenarioError, coerce as _coerce  # noqa: F401  (this module's error)
 
 SCENARIO_DIR = Path(__file__).parent.parent / "scenarios"
 #: the tables of a scenario file, in the order of the docs' reference
-TABLES = ("robot", "camera", "landmark", "start", "goal", "sonar", "encoders", "control", "walls", "circles", "failures",
-          "calibration", "hand_occlusion")
+TABLES = ("robot", "camera", "landmark", "start", "goal", "sonar", "encoders", "control", "walls", "circles",
+          "failures", "calibration", "hand_occlusion")
 
 #: the first pass's flat names -> the part that holds each (read-only properties of :class:`Scenario`)
 FLAT_NAMES = {
@@ -68,7 +68,8 @@ FLAT_NAMES = {
                      "measurement"), "run"),
     **dict.fromkeys(("control", "depth", "depth_guess", "stop_threshold_px"), "controller"),
     **dict.fromkeys(("geometry", "limits", "camera", "sonar", "encoders", "calibration"), "robot"),
-    **dict.fromkeys(("world", "landmark", "start_pose", "start_pan", "goal_pose", "goal_pan", "hand_occlusion"), "scene"),
+    **dict.fromkeys(("world", "landmark", "start_pose", "start_pan", "goal_pose", "goal_pan", "hand_occlusion"),
+                    "scene"),
 }
 
 
@@ -111,7 +112,6 @@ class Scenario:
         """``s*`` and ``z*``: the landmark seen from the goal pose."""
         cam = camera_coordinates(self.landmark.points, self.goal_pose, self.goal_pan, self.geometry)
         return image_features(cam, self.f), cam[:, 2]
-
 
 
 def _flat(part: str, name: str) -> property:
@@ -178,7 +178,8 @@ def from_dict(data: dict) -> Scenario:
     camera, landmark = tables.camera_table(data, top["max_steps"]), tables.landmark_table(data)
     control = tables.control_table(data)
     calibration = tables.build(Calibration, "calibration", data.get("calibration", {}))
-    robot = Robot(geometry=geometry, limits=limits, camera=camera, sonar=sonar, encoders=encoders, calibration=calibration)
+    robot = Robot(geometry=geometry, limits=limits, camera=camera, sonar=sonar, encoders=encoders,
+                  calibration=calibration)
     scene = Scene(world=world, landmark=landmark, start_pose=poses["start"][0], start_pan=poses["start"][1],
                   goal_pose=poses["goal"][0], goal_pan=poses["goal"][1], hand_occlusion=hand)
     scenario = Scenario(run=_part(Run, top), scene=scene, robot=robot,
@@ -189,38 +190,45 @@ def from_dict(data: dict) -> Scenario:
 
 def check(scenario: Scenario) -> None:
     """Reject scenarios that cannot run: robot in an obstacle, landmark behind the camera, ..."""
-    clearance = scenario.world.clearance(scenario.start_pose[:2], scenario.limits.radius)
+    scene, robot = scenario.scene, scenario.robot
+    clearance = scene.world.clearance(scene.start_pose[:2], robot.limits.radius)
     if clearance <= 0:
         raise ScenarioError(f"start.pose puts the robot inside an obstacle (clearance {number(clearance, 3)} m)")
-    for table, pose, pan in (("start", scenario.start_pose, scenario.start_pan), ("goal", scenario.goal_pose, scenario.goal_pan)):
-        z = camera_coordinates(scenario.landmark.points, pose, pan, scenario.geometry)[:, 2]
+    for table, pose, pan in _views(scene):
+        z = camera_coordinates(scene.landmark.points, pose, pan, robot.geometry)[:, 2]
         if not (z > 0).all():
             i = int(np.argmin(z))
             raise ScenarioError(f"landmark point {i} is behind the camera at {table} (depth {number(z[i], 3)} m)")
-    model, f_model = scenario.model_geometry()
-    if scenario.geometry.Dx == 0 or model.Dx == 0:
+    model, f_model = robot.model_geometry()
+    if robot.geometry.Dx == 0 or model.Dx == 0:
         raise ScenarioError("robot.Dx (and with calibration.Dx) must be nonzero: J_r is singular (det J_r = Dx)")
     if not f_model > 0:
         raise ScenarioError(f"camera.f + calibration.f must be > 0, got {number(f_model)}")
-    _check_views(scenario)
+    _check_views(scene, robot)
 
 
-def _check_views(scenario: Scenario) -> None:
+def _views(scene: Scene) -> tuple[tuple[str, np.ndarray, float], ...]:
+    """The two views a task is checked at: ``(table, pose, pan)`` of the start and of the goal."""
+    return ("start", scene.start_pose, scene.start_pan), ("goal", scene.goal_pose, scene.goal_pan)
+
+
+def _check_views(scene: Scene, robot: Robot) -> None:
     """At the start every point is seen (in the image, not occluded): the paper's first hypothesis, and the
     estimator's start. The goal view ``s*`` is inside the image too: the task must be one a camera can finish."""
-    cam = scenario.camera.camera
-    for table, pose, pan in (("start", scenario.start_pose, scenario.start_pan), ("goal", scenario.goal_pose, scenario.goal_pan)):
-        px = cam.to_pixels(project(scenario.landmark.points, pose, pan, scenario.geometry, cam.f)[0])
+    cam = robot.camera.camera
+    for table, pose, pan in _views(scene):
+        px = cam.to_pixels(project(scene.landmark.points, pose, pan, robot.geometry, cam.f)[0])
         outside = ~((px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height))
         if outside.any():
             i = int(np.flatnonzero(outside)[0])
-            raise ScenarioError(f"landmark point {i} is outside the image at {table} (pixel {number(px[i, 0], 1)}, {number(px[i, 1], 1)}; "
-                                f"the image is {cam.width} x {cam.height})")
-    obs = scenario.camera.observe(scenario.world, scenario.landmark, scenario.start_pose, scenario.start_pan,
-                                  scenario.geometry, -1, np.random.default_rng(0))  # a throwaway draw: the noise is irrelevant here
+            raise ScenarioError(f"landmark point {i} is outside the image at {table} (pixel {number(px[i, 0], 1)}, "
+                                f"{number(px[i, 1], 1)}; the image is {cam.width} x {cam.height})")
+    obs = robot.camera.observe(scene.world, scene.landmark, scene.start_pose, scene.start_pan, robot.geometry, -1,
+                               np.random.default_rng(0))  # a throwaway draw: the noise is irrelevant here
     if not np.all(obs.visible):
         i = int(np.flatnonzero(~np.asarray(obs.visible))[0])
-        raise ScenarioError(f"landmark point {i} is occluded at the start: every point must be seen when the task starts")
+        raise ScenarioError(f"landmark point {i} is occluded at the start: every point must be seen when the task "
+                            "starts")
 
 
 def with_fields(scenario: Scenario, **fields) -> Scenario:

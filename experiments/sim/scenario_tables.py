@@ -27,7 +27,9 @@ from robot.sim.sonar import SonarRing
 from robot.sim.vision import CameraSensor, ImageFailure
 from robot.sim.world import CircularObstacle, Wall, World
 
-from experiments.sim.toml_values import ScenarioError, coerce as _coerce, finite as _finite, table as _table, vector as _vector
+from experiments.sim.toml_values import (
+    ScenarioError, coerce as _coerce, finite as _finite, table as _table, vector as _vector,
+)
 
 
 class ScenarioWarning(UserWarning):
@@ -84,7 +86,8 @@ def camera_table(data: dict, max_steps: int) -> CameraSensor:
     windows = tuple(build(ImageFailure, f"failures[{i}]", fl) for i, fl in enumerate(array_of_tables(data, "failures")))
     for i, w in enumerate(windows):
         if w.start_step == 0:
-            raise ScenarioError(f"failures[{i}].start_step must be >= 1: at step 0 the estimator has no image to start from")
+            raise ScenarioError(f"failures[{i}].start_step must be >= 1: at step 0 the estimator has no image to "
+                                "start from")
         if w.start_step >= max_steps:
             warnings.warn(f"failures[{i}] starts at step {w.start_step}, after the run's last step ({max_steps - 1}): "
                           "it never happens", ScenarioWarning, stacklevel=4)
@@ -158,7 +161,8 @@ def poses(data: dict) -> dict[str, tuple[np.ndarray, float]]:
         t = data.get(table)
         if not isinstance(t, dict) or set(t) != {"pose", "pan"}:
             raise ScenarioError(f"[{table}] must have exactly the fields pose = [x, y, heading] and pan, got {t!r}")
-        poses[table] = (_vector(f"{table}.pose", t["pose"], 3), _finite(f"{table}.pan", _coerce(f"{table}.pan", t["pan"], float)))
+        pan = _finite(f"{table}.pan", _coerce(f"{table}.pan", t["pan"], float))
+        poses[table] = (_vector(f"{table}.pose", t["pose"], 3), pan)
     return poses
 
 
@@ -178,7 +182,8 @@ def world_and_sensors(data: dict) -> tuple[World, SonarRing, EncoderModel]:
     if "beam_half_angle_deg" in sonar:
         if "beam_half_angle" in sonar:
             raise ScenarioError("[sonar] takes beam_half_angle_deg (degrees) or beam_half_angle (radians), not both")
-        sonar["beam_half_angle"] = math.radians(_coerce("sonar.beam_half_angle_deg", sonar.pop("beam_half_angle_deg"), float))
+        degrees = _coerce("sonar.beam_half_angle_deg", sonar.pop("beam_half_angle_deg"), float)
+        sonar["beam_half_angle"] = math.radians(degrees)
     ring = build(SonarRing, "sonar", sonar, also=("beam_half_angle_deg",))
     return World(walls + circles), ring, build(EncoderModel, "encoders", data.get("encoders", {}))
 
@@ -195,7 +200,8 @@ def control_table(data: dict) -> ControlParams:
             vals = [_coerce(f"control.{k}", ctl.pop(k), float) for k in keys]
             if not 0 <= vals[0] < vals[1] < vals[2]:
                 raise ScenarioError(
-                    f"control.{keys[0]}, control.{keys[1]}, control.{keys[2]} must satisfy 0 <= {keys[0]} < {keys[1]} < {keys[2]}, "
+                    f"control.{keys[0]}, control.{keys[1]}, control.{keys[2]} must satisfy "
+                    f"0 <= {keys[0]} < {keys[1]} < {keys[2]}, "
                     f"got {keys[0]} = {number(vals[0])}, {keys[1]} = {number(vals[1])}, {keys[2]} = {number(vals[2])}"
                 )
             env[name] = Envelopes(*vals, name=keys[0][0])

@@ -7,12 +7,12 @@ import estimators as _estimators
 
 def filter_options(scenario) -> dict:
     """Noise options for a filter (``ekf``/``ukf``) from the scenario's sensors (the depth filter's tuning)."""
-    return {"velocity_noise_std": tuple(scenario.encoders.velocity_noise_std),
-            "delay_fraction": scenario.encoders.delay_fraction,
-            "period_jitter_std": scenario.sample_period_jitter,
+    return {"velocity_noise_std": tuple(scenario.robot.encoders.velocity_noise_std),
+            "delay_fraction": scenario.robot.encoders.delay_fraction,
+            "period_jitter_std": scenario.run.sample_period_jitter,
             # a noise-free camera still needs R > 0: 0.1 px
-            "feature_noise_px": scenario.camera.feature_noise_px or 0.1,
-            "pixels_per_unit": scenario.camera.camera.pixels_per_unit}
+            "feature_noise_px": scenario.robot.camera.feature_noise_px or 0.1,
+            "pixels_per_unit": scenario.robot.pixels_per_unit}
 
 
 def create_estimator(scenario, name: str, **options):
@@ -26,6 +26,6 @@ def create_estimator(scenario, name: str, **options):
     caps = spec.capabilities
     if caps.provides_covariance:
         defaults.update(filter_options(scenario))
-    if scenario.depth == "ekf" and caps.learns_depth:
-        defaults["depth_guess"] = scenario.depth_guess
+    if scenario.controller.depth.learns and caps.learns_depth:
+        defaults["depth_guess"] = scenario.controller.depth_guess
     return spec.create(**{**defaults, **options})

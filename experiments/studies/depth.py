@@ -19,7 +19,7 @@ from experiments.plots.depth import depth_figure
 from experiments.sim import closed_loop, scenario as scenarios
 from experiments.sim.consistency import (CONSISTENCY_CASES, GUESS_FACTOR, consistency, convergence_time,
                                          exp_like_source, filter_run, start_depth)
-from experiments.sim.depth import DEPTH_OPTIONS
+from experiments.sim.parts import DEPTH_SOURCES, DepthMode
 from experiments.sim.metrics import error_stats, estimation_errors, loss_windows, run_metrics
 from experiments.studies._output import write_study
 
@@ -51,13 +51,13 @@ def study_base(quick: bool) -> dict:
 def depth_rows(base: dict, guess: float, names: list[str], px: float):
     """One closed-loop run per depth option x estimator: the table's rows and the logs."""
     rows, logs = [], {}
-    for depth in DEPTH_OPTIONS:
+    for depth in DEPTH_SOURCES:
         sc = scenarios.from_dict(dict(base, depth=depth, depth_guess=guess))
         for name in names:
             log = closed_loop.run(sc, name)
             logs[(depth, name)] = log
             m = run_metrics(log, sc)
-            learnt = depth == "ekf" or _estimators.capabilities(name).learns_depth  # a plugin filter too
+            learnt = DepthMode(depth).learns or _estimators.capabilities(name).learns_depth  # a plugin filter too
             rows.append({"depth": depth, "estimator": name, **first_loss_errors(log, px),
                          "depth_convergence_s": convergence_time(log) if learnt else math.nan,
                          "success": m["success"], "aborted": m["aborted"], "steps": m["steps"],
@@ -77,10 +77,10 @@ def depth_study(out: Path, quick: bool = False) -> dict:
     sc0 = scenarios.from_dict(base)
     guess = GUESS_FACTOR * start_depth(sc0)
     names = ["exact", "ekf", "ukf", "rk4"] if quick else list(_estimators.names())
-    px = sc0.camera.camera.pixels_per_unit
+    px = sc0.robot.pixels_per_unit
     rows, logs = depth_rows(base, guess, names, px)
     # The EKF's own covariance: one recorded run per depth option (3-sigma bands), then the Monte Carlo.
-    bands = {d: filter_run(dict(base, depth=d, depth_guess=guess), sc0.seed, "ekf") for d in ("oracle", "ekf")}
+    bands = {d: filter_run(dict(base, depth=d, depth_guess=guess), sc0.run.seed, "ekf") for d in ("oracle", "ekf")}
     seeds = range(4) if quick else range(50)
     cons = {label: consistency(dict(base, depth=d, depth_guess=guess), seeds, est, **opts)
             for label, est, d, opts in CONSISTENCY_CASES}

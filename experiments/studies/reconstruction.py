@@ -46,7 +46,7 @@ def ts_study(out: Path, names=None, quick: bool = False, progress: bool = True) 
     for name in _progress(_names(names), "study ts", progress):
         errs = []
         for T in periods:
-            motion = synthetic_motion(T, horizon, sc.start_pose, sc.start_pan)
+            motion = synthetic_motion(T, horizon, sc.scene.start_pose, sc.scene.start_pan)
             s_err, _ = reconstruct(sc, name, motion, ErrorSources())
             errs.append(float(s_err[0, -1]))
             rows.append({"estimator": name, "T_s": T, "final_s_error_px": errs[-1], "max_s_error_px": float(np.nanmax(s_err))})
@@ -60,7 +60,7 @@ def ts_study(out: Path, names=None, quick: bool = False, progress: bool = True) 
 def _exp_like_motion(duration: float) -> tuple[scenarios.Scenario, Motion]:
     """exp-like's own motion from its loss (the hand occlusion) onward, padded with rest to ``duration``."""
     sc = scenarios.load("exp-like")
-    return sc, loss_motion(sc, int(round(duration / sc.sample_period)), pad=True)
+    return sc, loss_motion(sc, int(round(duration / sc.run.sample_period)), pad=True)
 
 
 def duration_study(out: Path, names=None, quick: bool = False, progress: bool = True, draws: int | None = None) -> dict:
@@ -71,9 +71,9 @@ def duration_study(out: Path, names=None, quick: bool = False, progress: bool = 
     sources = ErrorSources.of(sc)
     rows = []
     for name in _progress(_names(names), "study duration", progress):
-        s_err, _ = reconstruct(sc, name, motion, sources, draws=draws, seed=sc.seed)
+        s_err, _ = reconstruct(sc, name, motion, sources, draws=draws, seed=sc.run.seed)
         for d in durations:
-            e = s_err[:, int(round(d / sc.sample_period)) - 1]
+            e = s_err[:, int(round(d / sc.run.sample_period)) - 1]
             rows.append({"estimator": name, "duration_s": d, "mean_s_error_px": float(np.nanmean(e)),
                          "p50_s_error_px": float(np.nanpercentile(e, 50)), "p95_s_error_px": float(np.nanpercentile(e, 95)),
                          "lost_draws": int(np.isnan(e).sum())})
@@ -84,18 +84,18 @@ def duration_study(out: Path, names=None, quick: bool = False, progress: bool = 
 
 def source_variants(sc: scenarios.Scenario) -> dict[str, ErrorSources]:
     """Each error source of exp-like alone, and calibration errors of 1 cm (``D_x``, ``C_x``, ``C_y``) and 1 % (``f``)."""
-    enc = sc.encoders
+    enc = sc.robot.encoders
     return {
         "none": ErrorSources(),
-        "feature noise": ErrorSources(feature_noise_px=sc.camera.feature_noise_px),
+        "feature noise": ErrorSources(feature_noise_px=sc.robot.camera.feature_noise_px),
         "velocity noise": ErrorSources(encoders=EncoderModel(velocity_noise_std=enc.velocity_noise_std)),
         "delay": ErrorSources(encoders=EncoderModel(delay_steps=enc.delay_steps, delay_fraction=enc.delay_fraction)),
         "drift": ErrorSources(encoders=EncoderModel(drift=enc.drift)),
-        "period jitter": ErrorSources(sample_period_jitter=sc.sample_period_jitter),
+        "period jitter": ErrorSources(sample_period_jitter=sc.run.sample_period_jitter),
         "D_x + 1 cm": ErrorSources(calibration=Calibration(Dx=0.01)),
         "C_x + 1 cm": ErrorSources(calibration=Calibration(Cx=0.01)),
         "C_y + 1 cm": ErrorSources(calibration=Calibration(Cy=0.01)),
-        "f + 1 %": ErrorSources(calibration=Calibration(f=0.01 * sc.f)),
+        "f + 1 %": ErrorSources(calibration=Calibration(f=0.01 * sc.robot.f)),
     }
 
 
@@ -109,7 +109,7 @@ def sources_study(out: Path, names=None, quick: bool = False, progress: bool = T
     rows = []
     for name in _progress(names, "study sources", progress):
         for label, src in variants.items():
-            s_err, _ = reconstruct(sc, name, motion, src, draws=draws, seed=sc.seed)
+            s_err, _ = reconstruct(sc, name, motion, src, draws=draws, seed=sc.run.seed)
             rms = np.sqrt(np.nanmean(s_err**2, axis=1))
             rows.append({"estimator": name, "source": label, "rms_s_error_px": float(np.nanmean(rms)),
                          "max_s_error_px": float(np.nanmax(s_err))})

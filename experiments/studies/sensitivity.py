@@ -63,7 +63,8 @@ def true_trajectory(scenario: scenarios.Scenario, motion: Motion):
     pose, theta = motion.pose0.astype(float), float(motion.theta0)
 
     def psi_of(pose, theta):
-        return join_psi(*project(scenario.landmark.points, pose, theta, scenario.geometry, scenario.f))
+        return join_psi(*project(scenario.scene.landmark.points, pose, theta, scenario.robot.geometry,
+                                 scenario.robot.f))
 
     psi0, thetas, traj = psi_of(pose, theta), [], []
     for q in motion.qdot:
@@ -80,11 +81,11 @@ def jacobians(scenario: scenarios.Scenario, motion: Motion) -> Jacobians:
 
     jax, jnp = jax_modules()
     psi0, thetas, _ = true_trajectory(scenario, motion)
-    g = scenario.geometry
+    g = scenario.robot.geometry
     m = motion.qdot.shape[0]
     with jax.enable_x64(True):
         args = (jnp.asarray(psi0), jnp.asarray(motion.qdot, dtype=float), jnp.asarray(thetas),
-                jnp.full(m, motion.T), jnp.array([g.Dx, g.Cx, g.Cy, scenario.f]))
+                jnp.full(m, motion.T), jnp.array([g.Dx, g.Cx, g.Cy, scenario.robot.f]))
 
         def f(psi0, qdots, thetas, dts, cal):
             return rollout(psi0, qdots, thetas, dts, (cal[0], cal[1], cal[2], cal[3]))
@@ -103,9 +104,9 @@ def _sigma(J: np.ndarray, var: np.ndarray, n: int, px: float) -> np.ndarray:
 def contributions(scenario: scenarios.Scenario, motion: Motion, J: Jacobians, sources: ErrorSources,
                   calibration_std=(0.01, 0.01, 0.01, 0.01)) -> dict[str, np.ndarray]:
     """Predicted ``||s - s~||`` (px) per step due to each source alone (module docstring)."""
-    n = scenario.landmark.n
+    n = scenario.scene.landmark.n
     m = motion.qdot.shape[0]
-    px = scenario.camera.camera.pixels_per_unit
+    px = scenario.robot.pixels_per_unit
     enc = sources.encoders
     out = {}
     var_psi = np.concatenate([np.full(2 * n, (sources.feature_noise_px / px) ** 2), np.zeros(n)])
@@ -121,7 +122,8 @@ def contributions(scenario: scenarios.Scenario, motion: Motion, J: Jacobians, so
     out["period jitter"] = _sigma(J.dt, np.full(m, sources.sample_period_jitter**2), n, px)
     for j, name in enumerate(("D_x", "C_x", "C_y")):
         out[f"{name} std {calibration_std[j] * 100:.0f} cm"] = np.linalg.norm(J.calibration[:, : 2 * n, j], axis=1) * calibration_std[j] * px
-    out[f"f std {calibration_std[3] * 100:.0f} %"] = np.linalg.norm(J.calibration[:, : 2 * n, 3], axis=1) * calibration_std[3] * scenario.f * px
+    out[f"f std {calibration_std[3] * 100:.0f} %"] = (np.linalg.norm(J.calibration[:, : 2 * n, 3], axis=1)
+                                                     * calibration_std[3] * scenario.robot.f * px)
     return out
 
 
@@ -145,6 +147,13 @@ def scenario_motion(scenario: scenarios.Scenario, max_steps: int = 300) -> Motio
     return loss_motion(scenario, max_steps)
 
 
+def add_arguments(p) -> None:
+    """``visloss sensitivity``'s arguments."""
+    p.add_argument("--scenario", default="exp-like", help="built-in name or TOML file (default exp-like)")
+    p.add_argument("--out", default=None, help="output folder (default results/sensitivity-<scenario>)")
+    p.add_argument("--quick", action="store_true", help="a 100-step window instead of 300")
+
+
 def main(args) -> int:
     from experiments.plots.studies import sensitivity_figure
     from experiments.plots.style import save_figure
@@ -153,20 +162,20 @@ def main(args) -> int:
     motion = scenario_motion(sc, 100 if args.quick else 300)
     J = jacobians(sc, motion)
     c = contributions(sc, motion, J, ErrorSources.of(sc))
-    out = Path(args.out or f"results/sensitivity-{sc.name}")
+    out = Path(args.out or f"results/sensitivity-{sc.run.name}")
     out.mkdir(parents=True, exist_ok=True)
     t = (np.arange(motion.qdot.shape[0]) + 1) * motion.T
     final = {k: float(v[-1]) for k, v in c.items()}
     ranking = sorted(final, key=final.get, reverse=True)
     rows = [{"source": k, "final_px": final[k], "rms_px": float(np.sqrt(np.mean(c[k] ** 2)))} for k in ranking]
     provenance.write_json(out / "sensitivity.json",
-                          {"scenario": sc.name, "loss_steps": int(motion.qdot.shape[0]), "T_s": motion.T,
+                          {"scenario": sc.run.name, "loss_steps": int(motion.qdot.shape[0]), "T_s": motion.T,
                            "ranking": rows, "t": t, "contributions_px": c})
     with open(out / "sensitivity.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["t"] + list(c))
         w.writerows([[float(t[i])] + [float(c[k][i]) for k in c] for i in range(t.size)])
-    save_figure(sensitivity_figure(t, c, sc.name), out, "sensitivity")
+    save_figure(sensitivity_figure(t, c, sc.run.name), out, "sensitivity")
     for r in rows:
         print(f"{r['source']:<18} after {t[-1]:5.1f} s: {r['final_px']:10.4g} px   rms {r['rms_px']:10.4g} px")
     print(f"wrote {out}/")

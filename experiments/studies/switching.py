@@ -86,7 +86,7 @@ def switching_rows(base: dict, variants: list[str], seeds: list[int], show: bool
     rows = []
     for name in progress(variants, "switching", show):
         sc = overrides.apply(base, VARIANTS[name])
-        px = sc.camera.camera.pixels_per_unit
+        px = sc.robot.pixels_per_unit
         for seed in seeds:
             g = growth_rates(closed_loop.run(sc, "exact", seed=seed), px)
             rows.append({"variant": name, "seed": seed,
