@@ -71,24 +71,29 @@ import numpy as np
 
 from estimators._checks import DepthCrossingError, check_result, in_domain, screen_single_sample
 from estimators.base import Estimator, FastPath
+from robot.formulas import sinc
 
 _DENSE_SUBINTERVALS = 64
 
 
-def sinc_scalar(u: float) -> float:
-    # sin(u)/u is correctly rounded to ~1 ulp for every u != 0, subnormals included.
-    return math.sin(u) / u if u != 0.0 else 1.0
+#: :func:`robot.formulas.sinc` of one Python float (its defaults are ``math``'s).
+sinc_scalar = sinc
 
 
 def sinc_array(u):
-    # sin(u)/u directly: np.sinc(u / pi) rescales twice (an ulp more error, four more passes).
-    u = np.asarray(u, dtype=float)
-    flat = u.reshape(-1)
-    zero = flat == 0.0
-    out = np.sin(flat)
-    np.divide(out, flat, out=out, where=~zero)
-    out[zero] = 1.0
-    return out.reshape(u.shape)
+    """:func:`robot.formulas.sinc` element-wise on an array of any shape, without a 0/0 warning."""
+    return sinc(np.asarray(u, dtype=float), np.sin, np.where)
+
+
+def depth_slope(v, w, A, gnorm, dt, reach, Dx, Cy):
+    """Bound ``L`` on ``|dz/dtau|`` over the period for a point within ``reach`` of the pan axis P.
+
+    ``L = |v| + |omega Dx| + |A| (2 |Cy| + reach + |g| dt)``: rotation keeps ``|w'|`` and
+    ``|phi1(i x)| <= 1`` (module docstring, depth crossing; :func:`check_depth_within_period`).
+    The depth screens take ``reach = |Cx| + |Cy|`` and fold the point's own ``|w'_k|`` into their
+    per-point terms. Written with ``abs`` for floats, numpy, JAX and numba alike.
+    """
+    return abs(v) + abs(w) * abs(Dx) + abs(A) * (2 * abs(Cy) + reach + gnorm * dt)
 
 
 def flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, sin, cos, sinc):
@@ -120,7 +125,7 @@ def flow_coefficients(v, w, p, theta, dt, Dx, Cx, Cy, sin, cos, sinc):
     return ca, sa, bz, by, A, (g_re * g_re + g_im * g_im) ** 0.5
 
 
-_CHUNK = 4096  # samples per block: keeps the temporaries of the batched map in cache (2048-8192 measured alike)
+_CHUNK = 4096  # samples per block: keeps the temporaries of the batched map in cache
 
 
 def exact_flow(psi, qdot, theta, dt, Dx, Cx, Cy, f, check_depth: bool = True) -> np.ndarray:
@@ -174,7 +179,7 @@ def _apply_map(p, o, qdot, theta, dt, Dx, Cx, Cy, f, suspect):
     if suspect is not None:
         # Depth screen (see check_depth_within_period), rearranged as z1 > k0 + z (k1 + k2 |Y|).
         absA = np.abs(A)
-        k0 = (np.abs(qdot[:, 0]) + np.abs(qdot[:, 1]) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)) * dt
+        k0 = depth_slope(qdot[:, 0], qdot[:, 1], A, gnorm, dt, abs(Cx) + abs(Cy), Dx, Cy) * dt
         r = np.abs(Y)
         r *= absA * dt / f
         r += absA * dt - 1.0
@@ -212,17 +217,17 @@ def exact_flow_single(psi, qdot, theta, dt, Dx, Cx, Cy, f) -> np.ndarray | None:
     # rearranged as z1 > k0 + z (k1 + k2 |Y|).
     k1 = abs(A) * dt - 1.0
     k2 = abs(A) * dt / f
-    k0 = (abs(v) + abs(w) * abs(Dx) + abs(A) * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * dt)) * dt
-    saf, sa_f, fby = sa * f, sa / f, f * by
+    k0 = depth_slope(v, w, A, gnorm, dt, abs(Cx) + abs(Cy), Dx, Cy) * dt
+    sa_times_f, sa_over_f, f_times_by = sa * f, sa / f, f * by
     i = 0
-    # in place on the list, point by point (measured faster than slices, zips or comprehensions)
+    # in place on the list, point by point: no per-point allocation
     for z in psi[n2:]:
         Y = psi[i + 1]
-        z1 = z * (ca + sa_f * Y) + bz
+        z1 = z * (ca + sa_over_f * Y) + bz
         if z1 <= k0 + z * (k1 + k2 * abs(Y)) or z1 <= 0.0:
             return None
         psi[i] = psi[i] * z / z1
-        psi[i + 1] = (z * (ca * Y - saf) + fby) / z1
+        psi[i + 1] = (z * (ca * Y - sa_times_f) + f_times_by) / z1
         psi[n2 + (i >> 1)] = z1
         i += 2
     return np.array(psi, np.float64) if math.isfinite(sum(psi)) else None  # an overflow: the array path reports it
@@ -255,7 +260,7 @@ def check_depth_within_period(psi, qdot, theta, dt, Dx, Cx, Cy, f, rows):
     A = q[:, 1:2] + q[:, 2:3]
     gnorm = np.hypot(q[:, 0:1], q[:, 1:2] * Dx)
     radius = z * (1.0 + np.abs(Y) / f) + (abs(Cx) + abs(Cy))
-    slope = np.abs(q[:, 0:1]) + np.abs(q[:, 1:2]) * abs(Dx) + np.abs(A) * (2 * abs(Cy) + radius + gnorm * T[:, None])
+    slope = depth_slope(q[:, 0:1], q[:, 1:2], A, gnorm, T[:, None], radius, Dx, Cy)
     bound = zs[:, :-1] + zs[:, 1:] - slope[:, None, :] * h[:, None, None]
     crossing = (zs <= 0).any(axis=1) | (bound <= 0).any(axis=1)
     if crossing.any():

@@ -23,7 +23,7 @@ import functools
 import numpy as np
 
 from estimators.base import Estimator, FastPath
-from estimators.exact import check_depth_within_period, flow_coefficients
+from estimators.exact import check_depth_within_period, depth_slope, flow_coefficients
 
 
 @functools.cache
@@ -35,8 +35,11 @@ def jax_modules():
 
 
 def _sinc(u):
+    """:func:`robot.formulas.sinc` through JAX's library ``jnp.sinc`` (within 2 ulps of it for ``|u| <= 1``),
+    not the shared formula: its derivatives are right to every order at ``u = 0``, where a ``where`` cuts
+    the second one."""
     _, jnp = jax_modules()
-    return jnp.sinc(u / jnp.pi)  # jnp.sinc has the right derivatives at 0
+    return jnp.sinc(u / jnp.pi)
 
 
 def _map(psi, qdot, theta, dt, params):
@@ -57,9 +60,7 @@ def _map(psi, qdot, theta, dt, params):
     Y1 = (z * (ca * Y - sa * f) + f * by) / z1
     X1 = X * z / z1
     absA = jnp.abs(A)
-    slope0 = jnp.abs(jnp.expand_dims(v, -1)) + jnp.abs(jnp.expand_dims(w, -1)) * jnp.abs(Dx) + absA * (
-        2 * jnp.abs(Cy) + jnp.abs(Cx) + jnp.abs(Cy) + gnorm * dtn
-    )
+    slope0 = depth_slope(jnp.expand_dims(v, -1), jnp.expand_dims(w, -1), A, gnorm, dtn, abs(Cx) + abs(Cy), Dx, Cy)
     suspect = jnp.any(z1 <= slope0 * dtn + z * (absA * dtn - 1.0 + absA * dtn / f * jnp.abs(Y)), axis=-1)
     return X1, Y1, z1, suspect
 

@@ -44,7 +44,8 @@ import numba
 import numpy as np
 
 from estimators.base import FastPath, check_psi_values, check_result, single_sample_arrays
-from estimators.exact import ExactEstimator, check_depth_within_period, flow_coefficients, sinc_scalar
+from estimators.exact import ExactEstimator, check_depth_within_period, depth_slope, flow_coefficients
+from robot import formulas
 
 #: Batches smaller than this run the single-threaded build of the loop.
 SERIAL_BELOW = 512
@@ -54,7 +55,10 @@ SUSPECT, BAD, BAD_INPUT = 1, 2, 4
 
 _sin = numba.njit(cache=True)(lambda u: math.sin(u))
 _cos = numba.njit(cache=True)(lambda u: math.cos(u))
-_sinc = numba.njit(cache=True)(sinc_scalar)
+_where = numba.njit(cache=True)(formulas.choose)
+_sinc_formula = numba.njit(cache=True)(formulas.sinc)
+_sinc = numba.njit(cache=True)(lambda u: _sinc_formula(u, _sin, _where))
+_depth_slope = numba.njit(cache=True, error_model="numpy")(depth_slope)
 _coefficients = numba.njit(cache=True, error_model="numpy")(flow_coefficients)
 
 
@@ -66,18 +70,18 @@ def _flow_sample(b, v, w, p, th, T, psi, Dx, Cx, Cy, f, out):
     ca, sa, bz, by, A, gnorm = _coefficients(v, w, p, th, T, Dx, Cx, Cy, _sin, _cos, _sinc)
     absA = abs(A)
     # depth screen, as in exact._apply_map: z1 > k0 + z (k1 + k2 |Y|)
-    k0 = (abs(v) + abs(w) * abs(Dx) + absA * (2 * abs(Cy) + abs(Cx) + abs(Cy) + gnorm * T)) * T
+    k0 = _depth_slope(v, w, A, gnorm, T, abs(Cx) + abs(Cy), Dx, Cy) * T
     k2, k1 = absA * T / f, absA * T - 1.0
-    sa_f, saf, fby = sa / f, sa * f, f * by
+    sa_over_f, sa_times_f, f_times_by = sa / f, sa * f, f * by
     flag = 0
     for i in range(n):
         X, Y, z = psi[b, 2 * i], psi[b, 2 * i + 1], psi[b, 2 * n + i]
         if not (z > 0.0 and math.isfinite(X) and math.isfinite(Y) and math.isfinite(z)):
             flag |= BAD_INPUT
-        z1 = (Y * sa_f + ca) * z + bz  # z1 = z (ca + sa Y / f) + bz
+        z1 = (Y * sa_over_f + ca) * z + bz  # z1 = z (ca + sa Y / f) + bz
         if z1 <= (abs(Y) * k2 + k1) * z + k0:
             flag |= SUSPECT
-        Y1 = ((Y * ca - saf) * z + fby) / z1  # Y1 = f y1 / z1
+        Y1 = ((Y * ca - sa_times_f) * z + f_times_by) / z1  # Y1 = f y1 / z1
         X1 = X * z / z1  # X z is invariant over the period
         if not (z1 > 0.0 and math.isfinite(z1) and math.isfinite(X1) and math.isfinite(Y1)):
             flag |= BAD

@@ -28,7 +28,7 @@ def sinc(u):
     The simulated robot's true motion goes through numpy's library sinc on purpose: an evaluation
     independent of the model's :func:`robot.formulas.sinc` (which the estimators and the obstacle
     tracker use), so that the tests' references do not share the code they check. The two differ
-    by about an ulp.
+    by an ulp or two for ``|u| <= 1``.
     """
     return np.sinc(np.asarray(u) / np.pi)
 
