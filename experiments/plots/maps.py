@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.patches import Circle
 
 from experiments.sim.scenario import Scenario
 from robot.sim.world import CircularObstacle, Wall
@@ -31,7 +32,7 @@ def draw_map(ax, scenario: Scenario, envelopes: bool = True) -> None:
                     pts = np.column_stack([np.array(side).T, capb, np.array(other).T, capa, side[0][:, None]])
                     ax.plot(*pts, style, color="tab:red", lw=0.8)
         elif isinstance(ob, CircularObstacle):
-            ax.add_patch(__import__("matplotlib.patches", fromlist=["Circle"]).Circle(ob.center, ob.radius, color="0.3"))
+            ax.add_patch(Circle(ob.center, ob.radius, color="0.3"))
             if envelopes:
                 for dist, style in ((env.minus, ":"), (env.zero, "--"), (env.plus, ":")):
                     t = np.linspace(0, 2 * np.pi, 120)
