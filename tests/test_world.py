@@ -446,3 +446,20 @@ def test_platform_limits_reject_bad_values():
         PlatformLimits(a_v=0.0)
     with pytest.raises(ValueError, match="radius"):
         PlatformLimits(radius=-0.2)
+
+
+def test_each_obstacle_gives_its_own_silhouette_and_column_depths():
+    """The camera and the renderer ask the obstacle (no dispatch on its type): a cylinder of radius 0.5 at
+    2 m straight ahead spans +-asin(1/4); a wall across the axis at 3 m is 3 m deep along every column."""
+    centre, z_c, y_c = np.array([0.0, 0.0, 0.5]), np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    delta = math.asin(0.25)
+    np.testing.assert_allclose(CircularObstacle((2.0, 0.0), 0.5).silhouette_angles(centre, z_c, y_c, 10.0),
+                               [-delta, delta], rtol=0, atol=1e-15)
+    assert CircularObstacle((2.0, 0.0), 0.5).silhouette_angles(centre, z_c, y_c, 1.0) is None  # not nearer
+    wall = Wall((3.0, -1.0), (3.0, 1.0))
+    np.testing.assert_allclose(wall.silhouette_angles(centre, z_c, y_c, 10.0),
+                               [math.atan2(-1.0, 3.0), math.atan2(1.0, 3.0)], rtol=0, atol=1e-15)
+    assert Wall((-3.0, -1.0), (-3.0, 1.0)).silhouette_angles(centre, z_c, y_c, 10.0) is None  # behind
+    h = np.array([[1.0, 1.0, 1.0], [-0.2, 0.0, 0.2]])  # three columns' rays per unit depth
+    np.testing.assert_allclose(wall.column_depths(centre[:2], h), [3.0, 3.0, 3.0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(CircularObstacle((2.0, 0.0), 0.5).column_depths(centre[:2], h)[1], 1.5, atol=1e-15)

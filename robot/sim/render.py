@@ -44,7 +44,7 @@ import numpy as np
 from robot.camera import PinholeCamera
 from robot.geometry import RobotGeometry
 from robot.landmark import Landmark, camera_coordinates, camera_frame
-from robot.sim.world import CircularObstacle, Wall, World
+from robot.sim.world import World, segment_depths
 
 #: Class labels of a rendered pixel (before the discs are drawn).
 BACKGROUND, TARGET, OCCLUDER = 0, 1, 2
@@ -154,36 +154,6 @@ def layout_of(landmark: Landmark, facing=None) -> LandmarkLayout:
     return layout
 
 
-def _cross(a, b):
-    return a[0] * b[1] - a[1] * b[0]
-
-
-def _segment_depths(c, h, a, b):
-    """Depth ``t`` (along ``z_C``) where each column's ray meets the segment ``a``-``b``; inf if it misses."""
-    e = b - a
-    denom = _cross(h, e)
-    ac = a - c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = _cross(ac, e) / denom
-        u = (ac[0] * h[1] - ac[1] * h[0]) / denom
-    ok = (np.abs(denom) > 1e-12) & (t > 1e-6) & (u >= 0.0) & (u <= 1.0)
-    return np.where(ok, t, np.inf)
-
-
-def _cylinder_depths(c, h, centre, radius):
-    """Depth of the first crossing of each column's ray with the cylinder's side; inf if it misses."""
-    m = c - centre
-    cc = m @ m - radius * radius
-    if cc <= 0:  # the camera is inside the cylinder: nothing sensible to draw
-        return np.full(h.shape[1], np.inf)
-    a = h[0] * h[0] + h[1] * h[1]
-    b = h[0] * m[0] + h[1] * m[1]
-    disc = b * b - a * cc
-    with np.errstate(invalid="ignore"):
-        t = (-b - np.sqrt(disc)) / a
-    return np.where((disc >= 0) & (t > 1e-6), t, np.inf)
-
-
 @dataclass(frozen=True)
 class SceneColumns:
     """Per-column description of the scene: one row per object.
@@ -208,15 +178,9 @@ def scene_columns(world: World, layout: LandmarkLayout, frame, camera_height: fl
     h = z_c[:, None] + yn[None, :] * y_c[:, None]  # (2, W): horizontal ray direction per unit depth
     c = centre[:2]
     a, b, lo, hi = layout.target_segment(margin)
-    objects = [(_segment_depths(c, h, a, b), lo, hi, TARGET)]
+    objects = [(segment_depths(c, h, a, b), lo, hi, TARGET)]
     for ob in world.obstacles:
-        if isinstance(ob, Wall):
-            t = _segment_depths(c, h, np.array(ob.start), np.array(ob.end))
-        elif isinstance(ob, CircularObstacle):
-            t = _cylinder_depths(c, h, np.array(ob.center), ob.radius)
-        else:
-            continue
-        objects.append((t, 0.0, ob.height, OCCLUDER))
+        objects.append((ob.column_depths(c, h), 0.0, ob.height, OCCLUDER))
     depth = np.stack([o[0] for o in objects])
     zlo = np.array([o[1] for o in objects])[:, None]
     zhi = np.array([o[2] for o in objects])[:, None]

@@ -26,7 +26,7 @@ from robot.checks import reject_boolean_fields
 from robot.camera import PinholeCamera
 from robot.geometry import RobotGeometry
 from robot.landmark import Landmark, camera_frame, frame_coordinates, image_features
-from robot.sim.world import CircularObstacle, Wall, World, segments_blocked
+from robot.sim.world import World, segments_blocked
 
 
 @dataclass(frozen=True)
@@ -131,33 +131,8 @@ class CameraSensor:
 
         ``frame`` is the camera's ``(centre, z_C, y_C)`` of :func:`robot.landmark.camera_frame`.
         """
-        centre, z_c, y_c = frame
-        if isinstance(ob, CircularObstacle):
-            d = np.array(ob.center) - centre[:2]
-            yc, zc = float(d @ y_c), float(d @ z_c)
-            dist = math.hypot(yc, zc)
-            if dist <= ob.radius or zc - ob.radius >= depth:
-                return None
-            gamma, delta = math.atan2(yc, zc), math.asin(ob.radius / dist)
-            angles = [gamma - delta, gamma + delta]
-        elif isinstance(ob, Wall):
-            pts = []
-            for p in (ob.start, ob.end):
-                d = np.array(p) - centre[:2]
-                pts.append((float(d @ y_c), float(d @ z_c)))
-            (y0, z0), (y1, z1) = pts
-            eps = 1e-3
-            if z0 < eps and z1 < eps:
-                return None
-            if z0 < eps or z1 < eps:  # clip the part behind the camera
-                t = (eps - z0) / (z1 - z0)
-                yc_, zc_ = y0 + t * (y1 - y0), eps
-                (y0, z0) = (yc_, zc_) if z0 < eps else (y0, z0)
-                (y1, z1) = (yc_, zc_) if z1 < eps else (y1, z1)
-            if min(z0, z1) >= depth:
-                return None
-            angles = [math.atan2(y0, z0), math.atan2(y1, z1)]
-        else:
+        angles = ob.silhouette_angles(*frame, depth)
+        if angles is None:
             return None
         half = math.pi / 2 - 1e-6
         angles = [min(max(a, -half), half) for a in angles]

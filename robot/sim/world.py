@@ -76,6 +76,31 @@ class Wall:
         out = _wall_hits(origin[..., 0], origin[..., 1], direction[..., 0], direction[..., 1], *self.start, *self._ab)
         return float(out) if out.ndim == 0 else out
 
+    def silhouette_angles(self, centre, z_c, y_c, depth: float):
+        """Bearings ``[a0, a1]`` (rad, ``atan2(y_C, z_C)``) of the wall's ends seen from a camera frame
+        (:func:`robot.landmark.camera_frame`), the part behind the camera clipped; ``None`` if it is all
+        behind the camera or none of it is nearer than ``depth``."""
+        pts = []
+        for p in (self.start, self.end):
+            d = np.array(p) - centre[:2]
+            pts.append((float(d @ y_c), float(d @ z_c)))
+        (y0, z0), (y1, z1) = pts
+        eps = 1e-3
+        if z0 < eps and z1 < eps:
+            return None
+        if z0 < eps or z1 < eps:  # clip the part behind the camera
+            t = (eps - z0) / (z1 - z0)
+            yc_, zc_ = y0 + t * (y1 - y0), eps
+            (y0, z0) = (yc_, zc_) if z0 < eps else (y0, z0)
+            (y1, z1) = (yc_, zc_) if z1 < eps else (y1, z1)
+        if min(z0, z1) >= depth:
+            return None
+        return [math.atan2(y0, z0), math.atan2(y1, z1)]
+
+    def column_depths(self, c, h):
+        """:func:`segment_depths` of the wall: depth along ``z_C`` where each image column's ray meets it."""
+        return segment_depths(c, h, np.array(self.start), np.array(self.end))
+
 
 def _wall_hits(o0, o1, u0, u1, a0, a1, e0, e1):
     """:meth:`Wall.ray_hit` on components, broadcast over rays and walls (``e = b - a``)."""
@@ -212,6 +237,22 @@ class CircularObstacle:
                            self.radius**2)
         return float(out) if out.ndim == 0 else out
 
+    def silhouette_angles(self, centre, z_c, y_c, depth: float):
+        """Bearings ``[a0, a1]`` (rad, ``atan2(y_C, z_C)``) of the cylinder's two tangent rays seen from a
+        camera frame (:func:`robot.landmark.camera_frame`); ``None`` if the camera is inside it or none of
+        it is nearer than ``depth``."""
+        d = np.array(self.center) - centre[:2]
+        yc, zc = float(d @ y_c), float(d @ z_c)
+        dist = math.hypot(yc, zc)
+        if dist <= self.radius or zc - self.radius >= depth:
+            return None
+        gamma, delta = math.atan2(yc, zc), math.asin(self.radius / dist)
+        return [gamma - delta, gamma + delta]
+
+    def column_depths(self, c, h):
+        """:func:`cylinder_depths` of the cylinder: depth along ``z_C`` of each image column's ray's first crossing."""
+        return cylinder_depths(c, h, np.array(self.center), self.radius)
+
 
 Obstacle = Wall | CircularObstacle
 
@@ -290,3 +331,34 @@ class World:
     def clearance(self, position, robot_radius: float) -> float:
         """Distance from the robot's surface (disc around ``position``) to the nearest obstacle."""
         return self.nearest(position)[0] - robot_radius
+
+
+def _cross(a, b):
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def segment_depths(c, h, a, b):
+    """Depth ``t`` (along ``z_C``) where each column's ray ``c + t h`` (``h``: ``(2, W)``) meets the
+    segment ``a``-``b``; inf if it misses."""
+    e = b - a
+    denom = _cross(h, e)
+    ac = a - c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = _cross(ac, e) / denom
+        u = (ac[0] * h[1] - ac[1] * h[0]) / denom
+    ok = (np.abs(denom) > 1e-12) & (t > 1e-6) & (u >= 0.0) & (u <= 1.0)
+    return np.where(ok, t, np.inf)
+
+
+def cylinder_depths(c, h, centre, radius):
+    """Depth of the first crossing of each column's ray ``c + t h`` with the cylinder's side; inf if it misses."""
+    m = c - centre
+    cc = m @ m - radius * radius
+    if cc <= 0:  # the camera is inside the cylinder: nothing sensible to draw
+        return np.full(h.shape[1], np.inf)
+    a = h[0] * h[0] + h[1] * h[1]
+    b = h[0] * m[0] + h[1] * m[1]
+    disc = b * b - a * cc
+    with np.errstate(invalid="ignore"):
+        t = (-b - np.sqrt(disc)) / a
+    return np.where((disc >= 0) & (t > 1e-6), t, np.inf)
