@@ -289,6 +289,8 @@ def render_with_labels(world: World, landmark: Landmark, pose, theta, geometry: 
     cam = camera_coordinates(landmark.points, pose, theta, geometry)
     z = cam[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
+        # the physical sensor's pinhole straight in pixels (focal_px y / z), kept apart from the model's features then
+        # pixels (image_features, pixel_coordinates), which round differently: the drawn images stay bit for bit
         centres = np.stack([0.5 * W - camera.focal_px * cam[:, 1] / z, 0.5 * H + camera.focal_px * cam[:, 0] / z], axis=-1)
         radii = camera.focal_px * style.point_radius / z
     if landmark.marker is not None:
