@@ -33,7 +33,8 @@ def test_parse_refuses_what_is_not_key_equals_value(text):
 
 def test_apply_sets_each_path_and_checks_the_result():
     sc = overrides.apply(PAPER, ["camera.feature_noise_px=0.5", "failures.0.length_steps=100", "max_steps=300"])
-    assert sc.camera.feature_noise_px == 0.5 and sc.camera.failures[0].length_steps == 100 and sc.max_steps == 300
+    camera = sc.robot.camera
+    assert camera.feature_noise_px == 0.5 and camera.failures[0].length_steps == 100 and sc.run.max_steps == 300
     assert scenarios.load("paper-sim").camera.feature_noise_px == 0.0  # the built-in source is not changed
     assert overrides.apply(PAPER, None).source == PAPER
 
@@ -59,7 +60,7 @@ def test_an_index_into_an_array_the_file_lacks_says_so():
                                                       r"failures to index; give the whole array, as in --set 'failures=\[\{\.\.\.\}\]'$"):
         overrides.apply(bare, ["failures.0.length_steps=50"])
     sc = overrides.apply(bare, ["failures=[{start_step = 10, length_steps = 5}]"])
-    assert (sc.camera.failures[0].start_step, sc.camera.failures[0].length_steps) == (10, 5)
+    assert (sc.robot.camera.failures[0].start_step, sc.robot.camera.failures[0].length_steps) == (10, 5)
 
 
 def test_run_with_set_writes_the_overridden_scenario(tmp_path, capsys):

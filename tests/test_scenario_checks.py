@@ -21,7 +21,9 @@ import pytest
 from control.controller import ControlParams
 from control.risk import Envelopes
 from experiments.sim import scenario as scenarios
-from experiments.sim.scenario import Calibration, HandOcclusion, Scenario, ScenarioError
+from experiments.sim.scenario import (
+    Calibration, Controller, DepthMode, HandOcclusion, MeasurementMode, Robot, Run, Scenario, ScenarioError, Scene,
+)
 from robot.camera import PinholeCamera
 from robot.sim.encoders import EncoderModel
 from robot.geometry import RobotGeometry
@@ -134,38 +136,40 @@ def test_load_refuses_unknown_name_missing_file_and_bad_toml(tmp_path):
 
 def test_paper_sim_values():
     sc = scenarios.load("paper-sim")
-    assert (sc.name, sc.seed, sc.sample_period, sc.max_steps) == ("paper-sim", 0, 0.05, 1200)
-    assert (sc.success_threshold_px, sc.stop_threshold_px, sc.depth, sc.measurement) == (1.0, 1.0, "oracle", "geometric")
-    assert sc.sample_period_jitter == 0.0 and sc.depth_guess is None and sc.hand_occlusion is None
-    assert sc.geometry == RobotGeometry(Dx=0.1, Cx=0.05, Cy=0.02, camera_height=0.5)
-    assert sc.limits == PlatformLimits(radius=0.2)
-    assert sc.camera.camera == PinholeCamera(f=1.0, width=640, height=480)
-    assert sc.camera.feature_noise_px == 0.0 and sc.camera.failures == (ImageFailure(50, 200),)
-    assert sc.landmark.n == 9
-    np.testing.assert_array_equal(sc.start_pose, [-1.0, -0.9, 0.1])
-    np.testing.assert_array_equal(sc.goal_pose, [4.8, 0.0, 0.0])
-    assert (sc.start_pan, sc.goal_pan) == (0.0, 0.0)
-    assert sc.world.obstacles == (Wall((1.8, -1.0), (2.2, 1.3), 0.25), CircularObstacle((3.0, 0.45), 0.25, 1.2))
-    assert sc.sonar == SonarRing() and sc.encoders == EncoderModel()
-    assert sc.control == ControlParams(lambda_vs=0.5, lambda_gc=2.0, k1=0.1, k2=1.0, kv=0.5, kw=0.8, v_max=0.3, feature_gain=0.25,
-                                       collision=Envelopes(0.40, 0.50, 0.70, "d"),
-                                       occlusion=Envelopes(20.0, 60.0, 100.0, "D"))
-    assert sc.control.collision.name == "d" and sc.control.occlusion.name == "D"
-    assert sc.calibration == Calibration()
+    assert (sc.run.name, sc.run.seed, sc.run.sample_period, sc.run.max_steps) == ("paper-sim", 0, 0.05, 1200)
+    assert (sc.run.success_threshold_px, sc.controller.stop_threshold_px) == (1.0, 1.0)
+    assert (sc.controller.depth, sc.run.measurement) == ("oracle", "geometric")
+    assert sc.run.sample_period_jitter == 0.0 and sc.controller.depth_guess is None and sc.scene.hand_occlusion is None
+    assert sc.robot.geometry == RobotGeometry(Dx=0.1, Cx=0.05, Cy=0.02, camera_height=0.5)
+    assert sc.robot.limits == PlatformLimits(radius=0.2)
+    assert sc.robot.camera.camera == PinholeCamera(f=1.0, width=640, height=480)
+    assert sc.robot.camera.feature_noise_px == 0.0 and sc.robot.camera.failures == (ImageFailure(50, 200),)
+    assert sc.scene.landmark.n == 9
+    np.testing.assert_array_equal(sc.scene.start_pose, [-1.0, -0.9, 0.1])
+    np.testing.assert_array_equal(sc.scene.goal_pose, [4.8, 0.0, 0.0])
+    assert (sc.scene.start_pan, sc.scene.goal_pan) == (0.0, 0.0)
+    assert sc.scene.world.obstacles == (Wall((1.8, -1.0), (2.2, 1.3), 0.25), CircularObstacle((3.0, 0.45), 0.25, 1.2))
+    assert sc.robot.sonar == SonarRing() and sc.robot.encoders == EncoderModel()
+    assert sc.controller.control == ControlParams(lambda_vs=0.5, lambda_gc=2.0, k1=0.1, k2=1.0, kv=0.5, kw=0.8, v_max=0.3,
+                                                  feature_gain=0.25, collision=Envelopes(0.40, 0.50, 0.70, "d"),
+                                                  occlusion=Envelopes(20.0, 60.0, 100.0, "D"))
+    assert sc.controller.control.collision.name == "d" and sc.controller.control.occlusion.name == "D"
+    assert sc.robot.calibration == Calibration()
     assert sc.source == PAPER
 
 
 def test_exp_like_values():
     sc = scenarios.load("exp-like")
-    assert (sc.sample_period_jitter, sc.stop_threshold_px, sc.success_threshold_px) == (0.003, 3.0, 20.0)
-    assert sc.camera.feature_noise_px == 1.0 and sc.camera.failures == ()
-    assert sc.encoders == EncoderModel(velocity_noise_std=(0.002, 0.003, 0.003), delay_steps=0, delay_fraction=0.4,
-                                       drift=(0.0002, 0.0002, 0.0))
-    assert sc.hand_occlusion == HandOcclusion(0)
-    assert sc.world.obstacles == (CircularObstacle((2.0, 0.35), 0.3, 0.3),)
-    assert sc.control.collision == Envelopes(0.40, 0.56, 0.70, "d")
-    assert sc.control.occlusion == ControlParams().occlusion  # not given: the default
-    assert sc.control.w_max == 0.6 and sc.landmark.n == 4
+    assert (sc.run.sample_period_jitter, sc.run.success_threshold_px) == (0.003, 20.0)
+    assert sc.controller.stop_threshold_px == 3.0
+    assert sc.robot.camera.feature_noise_px == 1.0 and sc.robot.camera.failures == ()
+    assert sc.robot.encoders == EncoderModel(velocity_noise_std=(0.002, 0.003, 0.003), delay_steps=0,
+                                             delay_fraction=0.4, drift=(0.0002, 0.0002, 0.0))
+    assert sc.scene.hand_occlusion == HandOcclusion(0)
+    assert sc.scene.world.obstacles == (CircularObstacle((2.0, 0.35), 0.3, 0.3),)
+    assert sc.controller.control.collision == Envelopes(0.40, 0.56, 0.70, "d")
+    assert sc.controller.control.occlusion == ControlParams().occlusion  # not given: the default
+    assert sc.controller.control.w_max == 0.6 and sc.scene.landmark.n == 4
 
 
 # --------------------------------------------------------------------------------------------
@@ -174,15 +178,18 @@ def test_exp_like_values():
 
 def test_minimal_scenario_takes_every_default():
     sc = scenarios.from_dict(minimal())
-    assert (sc.seed, sc.success_threshold_px, sc.stop_threshold_px) == (0, 1.0, 1.0)
-    assert type(sc.success_threshold_px) is float
-    assert (sc.depth, sc.measurement, sc.sample_period_jitter, sc.depth_guess) == ("oracle", "geometric", 0.0, None)
-    assert sc.geometry == RobotGeometry() and sc.limits == PlatformLimits()
-    assert sc.camera.camera == PinholeCamera() and sc.camera.feature_noise_px == 0.0 and sc.camera.failures == ()
-    assert type(sc.camera.feature_noise_px) is float
-    assert sc.world.obstacles == ()
-    assert sc.sonar == SonarRing() and sc.encoders == EncoderModel() and sc.control == ControlParams()
-    assert sc.calibration == Calibration() and sc.hand_occlusion is None
+    assert (sc.run.seed, sc.run.success_threshold_px, sc.controller.stop_threshold_px) == (0, 1.0, 1.0)
+    assert type(sc.run.success_threshold_px) is float
+    assert (sc.controller.depth, sc.controller.depth_guess) == ("oracle", None)
+    assert (sc.run.measurement, sc.run.sample_period_jitter) == ("geometric", 0.0)
+    assert sc.robot.geometry == RobotGeometry() and sc.robot.limits == PlatformLimits()
+    camera = sc.robot.camera
+    assert camera.camera == PinholeCamera() and camera.feature_noise_px == 0.0 and camera.failures == ()
+    assert type(sc.robot.camera.feature_noise_px) is float
+    assert sc.scene.world.obstacles == ()
+    assert sc.robot.sonar == SonarRing() and sc.robot.encoders == EncoderModel()
+    assert sc.controller.control == ControlParams()
+    assert sc.robot.calibration == Calibration() and sc.scene.hand_occlusion is None
     assert sc.source == minimal()
 
 
@@ -192,15 +199,84 @@ def test_dataclass_defaults_of_the_module():
     sc = scenarios.from_dict(minimal())
     bare = Scenario(**{f.name: getattr(sc, f.name) for f in dataclasses.fields(Scenario)
                        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING})
-    assert bare.sample_period_jitter == 0.0 and bare.stop_threshold_px is None and bare.calibration == Calibration()
-    assert bare.hand_occlusion is None and bare.measurement == "geometric" and bare.depth_guess is None
-    assert bare.source == {}
+    assert bare.controller == Controller() and bare.source == {}
+    assert bare.controller.depth is DepthMode.ORACLE and bare.controller.depth_guess is None
+    assert bare.controller.stop_threshold_px is None  # the reader fills it with the success threshold
+    run = Run(name="r", sample_period=0.05, max_steps=10)
+    assert (run.seed, run.sample_period_jitter, run.success_threshold_px) == (0, 0.0, 1.0)
+    assert run.measurement is MeasurementMode.GEOMETRIC
+    assert Robot(sc.robot.geometry, sc.robot.limits, sc.robot.camera, sc.robot.sonar, sc.robot.encoders).calibration \
+        == Calibration()
+    assert bare.scene.hand_occlusion is None
+
+
+# --------------------------------------------------------------------------------------------
+# the parts, the modes, the flat names
+# --------------------------------------------------------------------------------------------
+
+def test_the_parts_hold_what_the_file_gives():
+    sc = scenarios.load("exp-like")
+    assert isinstance(sc.run, Run) and isinstance(sc.scene, Scene) and isinstance(sc.robot, Robot)
+    assert isinstance(sc.controller, Controller)
+    assert (sc.run.name, sc.run.max_steps, sc.run.sample_period) == ("exp-like", 1500, 0.05)
+    assert sc.robot.pixels_per_unit == sc.robot.camera.camera.pixels_per_unit
+    assert sc.robot.model_geometry() == sc.model_geometry()
+    assert sc.scene.landmark.n == 4 and sc.scene.hand_occlusion == HandOcclusion(0)
+
+
+@pytest.mark.parametrize("name", list(scenarios.FLAT_NAMES) + ["f", "pixels_per_unit"])
+def test_each_flat_name_reads_its_part(name):
+    sc = scenarios.load("paper-sim")
+    if name in scenarios.FLAT_NAMES:  # a field: the very object its part holds
+        assert getattr(sc, name) is getattr(getattr(sc, scenarios.FLAT_NAMES[name]), name)
+    else:  # computed by the robot
+        assert getattr(sc, name) == getattr(sc.robot, name)
+
+
+def test_replace_changes_a_part_by_the_flat_name_and_refuses_an_unknown_one():
+    sc = scenarios.load("paper-sim")
+    short = sc.replace(max_steps=3, goal_pan=0.1)
+    assert short.run.max_steps == 3 and short.scene.goal_pan == 0.1
+    assert short.robot is sc.robot and short.controller is sc.controller and sc.run.max_steps == 1200
+    with pytest.raises(TypeError, match=r"^Scenario.replace: no field max_step; valid: name, seed"):
+        sc.replace(max_step=3)
+
+
+@pytest.mark.parametrize(("depth", "needs_guess", "learns"), [("oracle", False, False), ("fixed", True, False),
+                                                              ("ekf", True, True)])
+def test_the_depth_mode_is_an_object_chosen_when_the_file_is_read(depth, needs_guess, learns):
+    sc = scenarios.with_fields(scenarios.load("exp-like"), depth=depth, depth_guess=1.5)
+    mode = sc.controller.depth
+    assert mode is DepthMode(depth) and mode == depth  # a str enum: the old comparisons still hold
+    assert (mode.needs_guess, mode.learns) == (needs_guess, learns)
+    assert scenarios.DEPTH_SOURCES == ("oracle", "fixed", "ekf")
+
+
+def test_the_measurement_mode_is_an_object():
+    sc = scenarios.with_fields(scenarios.load("paper-sim"), measurement="image")
+    assert sc.run.measurement is MeasurementMode.IMAGE and sc.run.measurement.renders
+    assert not scenarios.load("paper-sim").run.measurement.renders
+    assert Run(name="r", sample_period=0.05, max_steps=1, measurement="image").measurement is MeasurementMode.IMAGE
+    assert Controller(depth="fixed").depth is DepthMode.FIXED
+    with pytest.raises(ValueError):
+        Controller(depth="true")
+
+
+def test_each_top_level_field_is_declared_once_and_read_from_its_declaration():
+    declared = scenarios.top_level()
+    assert list(declared) == ["name", "seed", "sample_period", "sample_period_jitter", "max_steps",
+                              "success_threshold_px", "measurement", "depth", "depth_guess", "stop_threshold_px"]
+    for key, (part, f) in declared.items():
+        d = scenarios.declaration(f)
+        assert d.doc and f.name == key and part in (Run, Controller), key
+        if f.default is not dataclasses.MISSING and key != "stop_threshold_px":
+            assert getattr(scenarios.from_dict({k: v for k, v in minimal().items() if k != key}), key) == f.default
 
 
 def test_stop_threshold_defaults_to_the_success_threshold():
     assert build(success_threshold_px=7.5).stop_threshold_px == 7.5
     sc = build(success_threshold_px=7.5, stop_threshold_px=2.0)
-    assert (sc.success_threshold_px, sc.stop_threshold_px) == (7.5, 2.0)
+    assert (sc.run.success_threshold_px, sc.controller.stop_threshold_px) == (7.5, 2.0)
 
 
 @pytest.mark.parametrize("key", ["name", "sample_period", "max_steps"])
@@ -212,11 +288,11 @@ def test_required_top_field_missing(key):
 def test_integers_where_numbers_are_expected_become_floats():
     sc = build(sample_period=1, success_threshold_px=2, **{"camera.feature_noise_px": 0, "control.kv": 1,
                                                           "start.pan": 0, "goal.pose": [5, 0, 0]})
-    assert type(sc.sample_period) is float and sc.sample_period == 1.0
-    assert type(sc.success_threshold_px) is float and type(sc.camera.feature_noise_px) is float
-    assert type(sc.control.kv) is float and type(sc.start_pan) is float and sc.start_pan == 0.0
-    assert sc.goal_pose.dtype == float and list(sc.goal_pose) == [5.0, 0.0, 0.0]
-    assert type(sc.max_steps) is int and type(sc.seed) is int
+    assert type(sc.run.sample_period) is float and sc.run.sample_period == 1.0
+    assert type(sc.run.success_threshold_px) is float and type(sc.robot.camera.feature_noise_px) is float
+    assert type(sc.controller.control.kv) is float and type(sc.scene.start_pan) is float and sc.scene.start_pan == 0.0
+    assert sc.scene.goal_pose.dtype == float and list(sc.scene.goal_pose) == [5.0, 0.0, 0.0]
+    assert type(sc.run.max_steps) is int and type(sc.run.seed) is int
 
 
 # --------------------------------------------------------------------------------------------
@@ -284,8 +360,8 @@ def test_landmark_fields():
 def test_landmark_points_form():
     pts = [[6.0, 0.0, 0.5], [6.0, 0.2, 0.7], [6, -0.3, 0.3]]
     sc = build(landmark={"points": pts})
-    assert sc.landmark.points.dtype == float
-    np.testing.assert_array_equal(sc.landmark.points, np.array(pts, dtype=float))
+    assert sc.scene.landmark.points.dtype == float
+    np.testing.assert_array_equal(sc.scene.landmark.points, np.array(pts, dtype=float))
     refused(r"^landmark\.points\[1\] must be a list of 3 numbers", landmark={"points": [pts[0], [6.0, 0.2]]})
     refused(r"^landmark\.points\[2\] must be a list of 3 numbers", landmark={"points": [pts[0], pts[1], [6.0, True, 0.5]]})
 
@@ -381,8 +457,8 @@ def test_tuples_in_nested_tables():
                            ([0.1, 0.2, "x"], r"^encoders\.velocity_noise_std\[2\] must be a number")):
         refused(pattern, base, **{"encoders.velocity_noise_std": value})
     sc = build(base, **{"encoders.velocity_noise_std": [0, 1, 0.5]})
-    assert sc.encoders.velocity_noise_std == (0.0, 1.0, 0.5)
-    assert all(type(v) is float for v in sc.encoders.velocity_noise_std)
+    assert sc.robot.encoders.velocity_noise_std == (0.0, 1.0, 0.5)
+    assert all(type(v) is float for v in sc.robot.encoders.velocity_noise_std)
 
 
 def test_value_errors_of_the_dataclasses_become_scenario_errors():
@@ -400,17 +476,17 @@ def test_value_errors_of_the_dataclasses_become_scenario_errors():
 
 def test_robot_table_splits_into_geometry_and_limits():
     sc = build(robot={"Dx": 0.2, "Cx": -0.03, "Cy": 0.04, "camera_height": 0.6, "radius": 0.25, "v_max": 0.4})
-    assert sc.geometry == RobotGeometry(Dx=0.2, Cx=-0.03, Cy=0.04, camera_height=0.6)
-    assert sc.limits == PlatformLimits(radius=0.25, v_max=0.4)
+    assert sc.robot.geometry == RobotGeometry(Dx=0.2, Cx=-0.03, Cy=0.04, camera_height=0.6)
+    assert sc.robot.limits == PlatformLimits(radius=0.25, v_max=0.4)
     sc = build(robot={"radius": 0.25})
-    assert sc.geometry == RobotGeometry() and sc.limits == PlatformLimits(radius=0.25)
+    assert sc.robot.geometry == RobotGeometry() and sc.robot.limits == PlatformLimits(radius=0.25)
 
 
 def test_failures_walls_circles_in_order():
     sc = build(failures=[{"start_step": 10, "length_steps": 5}, {"start_step": 1, "length_steps": 1}],
                circles=[{"center": [3.4, -1.0], "radius": 0.25}, {"center": [1, -3], "radius": 1, "height": 2}])
-    assert sc.camera.failures == (ImageFailure(10, 5), ImageFailure(1, 1))
-    assert sc.world.obstacles == (Wall((2.4, -0.3), (2.2, 1.8), 0.25), CircularObstacle((3.4, -1.0), 0.25),
+    assert sc.robot.camera.failures == (ImageFailure(10, 5), ImageFailure(1, 1))
+    assert sc.scene.world.obstacles == (Wall((2.4, -0.3), (2.2, 1.8), 0.25), CircularObstacle((3.4, -1.0), 0.25),
                                   CircularObstacle((1.0, -3.0), 1.0, 2.0))
     refused(r"^\[failures\[1\]\]: an image failure", failures=[{"start_step": 1, "length_steps": 1},
                                                                {"start_step": -1, "length_steps": 1}])
@@ -422,8 +498,8 @@ def test_failures_walls_circles_in_order():
 
 def test_sonar_half_angle_in_degrees():
     sc = build(sonar={"beam_half_angle_deg": 20, "count": 8})
-    assert sc.sonar == SonarRing(count=8, beam_half_angle=math.radians(20.0))
-    assert sc.sonar.beam_half_angle == pytest.approx(math.pi / 9, rel=1e-15)
+    assert sc.robot.sonar == SonarRing(count=8, beam_half_angle=math.radians(20.0))
+    assert sc.robot.sonar.beam_half_angle == pytest.approx(math.pi / 9, rel=1e-15)
     assert build(sonar={"beam_half_angle": 0.3}).sonar.beam_half_angle == 0.3
     refused(r"^\[sonar\]: beam_half_angle must be in", sonar={"beam_half_angle_deg": 90})
     refused(r"^\[sonar\] takes beam_half_angle_deg \(degrees\) or beam_half_angle \(radians\), not both",
@@ -495,7 +571,7 @@ def test_depth_guess_range():
 def test_fixed_and_ekf_need_a_guess(depth):
     refused(rf"^depth = '{depth}' needs depth_guess", depth=depth)
     sc = build(depth=depth, depth_guess=5.5)
-    assert (sc.depth, sc.depth_guess) == (depth, 5.5)
+    assert (sc.controller.depth, sc.controller.depth_guess) == (depth, 5.5)
     assert build(depth="oracle").depth_guess is None  # oracle needs none
 
 
@@ -516,7 +592,7 @@ def test_envelopes(keys, name):
     lo, mid, hi = keys
     table = "collision" if name == "d" else "occlusion"
     sc = build(**{f"control.{lo}": 0, f"control.{mid}": 1e-9, f"control.{hi}": 2e-9})
-    env = getattr(sc.control, table)
+    env = getattr(sc.controller.control, table)
     assert (env.minus, env.zero, env.plus, env.name) == (0.0, 1e-9, 2e-9, name)
     for vals in ((-1e-9, 0.5, 0.8), (0.5, 0.5, 0.8), (0.3, 0.8, 0.8), (0.3, 0.9, 0.8), (0.9, 0.5, 0.8),
                  (math.nan, 0.5, 0.8)):
@@ -533,9 +609,9 @@ def test_envelopes(keys, name):
 def test_envelopes_left_out_take_the_defaults():
     ctl = {k: v for k, v in BASE["control"].items() if k not in ("d_minus", "d0", "d_plus")}
     sc = build(control=ctl)
-    assert sc.control.collision == ControlParams().collision
-    assert sc.control.occlusion == Envelopes(20.0, 60.0, 100.0, "D")
-    assert sc.control.kw == 0.8
+    assert sc.controller.control.collision == ControlParams().collision
+    assert sc.controller.control.occlusion == Envelopes(20.0, 60.0, 100.0, "D")
+    assert sc.controller.control.kw == 0.8
 
 
 # --------------------------------------------------------------------------------------------
@@ -548,15 +624,15 @@ def test_model_geometry_is_truth_plus_calibration():
     g, f = sc.model_geometry()
     assert g == RobotGeometry(Dx=0.375, Cx=0.25, Cy=0.375, camera_height=0.75)
     assert f == 2.5 and sc.f == 2.0
-    assert sc.geometry == RobotGeometry(Dx=0.25, Cx=0.5, Cy=-0.125, camera_height=0.75)  # the truth stays
-    assert sc.calibration == Calibration(Dx=0.125, Cx=-0.25, Cy=0.5, f=0.5)
+    assert sc.robot.geometry == RobotGeometry(Dx=0.25, Cx=0.5, Cy=-0.125, camera_height=0.75)  # the truth stays
+    assert sc.robot.calibration == Calibration(Dx=0.125, Cx=-0.25, Cy=0.5, f=0.5)
     g, f = build().model_geometry()
     assert g == RobotGeometry(Dx=0.1, Cx=0.05, Cy=0.02) and f == 1.0
 
 
 def test_calibration_partial():
     sc = build(calibration={"f": -0.25})
-    assert sc.calibration == Calibration(f=-0.25)
+    assert sc.robot.calibration == Calibration(f=-0.25)
     assert sc.model_geometry() == (RobotGeometry(Dx=0.1, Cx=0.05, Cy=0.02), 0.75)
 
 
@@ -611,7 +687,7 @@ def test_start_clearance_boundary():
         scenarios.from_dict(_near_start(0.0))  # centred on the circle
     for distance in (0.5 + 1e-9, 0.501):
         sc = scenarios.from_dict(_near_start(distance))
-        assert sc.world.clearance(sc.start_pose[:2], sc.limits.radius) > 0
+        assert sc.scene.world.clearance(sc.scene.start_pose[:2], sc.robot.limits.radius) > 0
     # the same start, a robot 1 mm too big
     with pytest.raises(ScenarioError, match=r"^start\.pose puts"):
         scenarios.from_dict(_near_start(0.501, robot_radius=0.252))
@@ -646,7 +722,7 @@ def test_landmark_in_front_at_goal_boundary():
     with pytest.raises(ScenarioError, match=r"^landmark point 2 is outside the image at goal \(pixel "):
         scenarios.from_dict(_points_scenario(ok + [[5.0 + 1e-9, 0.3, 0.5]], **EXACT))
     sc = scenarios.from_dict(_points_scenario(ok + [[5.5, 0.1, 0.5]], **EXACT))
-    assert sc.landmark.n == 3
+    assert sc.scene.landmark.n == 3
     # several behind: the deepest one is named
     with pytest.raises(ScenarioError, match=r"^landmark point 1 is behind the camera at goal \(depth -0\.750 m\)$"):
         scenarios.from_dict(_points_scenario([[4.75, 0.0, 0.5], [4.25, 0.0, 0.5], [6.0, 0, 0.5]], **EXACT))
@@ -710,7 +786,7 @@ def test_with_fields_changes_and_rechecks():
         image = scenarios.with_fields(sc, measurement="image", max_steps=10)
     assert (image.measurement, image.max_steps, image.name) == ("image", 10, "paper-sim")
     assert image.source == {**BASE, "measurement": "image", "max_steps": 10}
-    assert sc.measurement == "geometric" and sc.source == BASE  # the original is untouched
+    assert sc.run.measurement == "geometric" and sc.source == BASE  # the original is untouched
     with pytest.raises(ScenarioError, match=r"^max_steps must be >= 1"):
         scenarios.with_fields(sc, max_steps=0)
     with pytest.raises(ScenarioError, match=r"^depth = 'ekf' needs depth_guess"):
@@ -950,9 +1026,9 @@ def test_a_marker_landmark_is_checked_by_field(changes, pattern):
 
 def test_a_marker_landmark_is_its_four_corners():
     sc = scenarios.from_dict(_with_marker(**{"landmark.marker.id": 7}))
-    assert sc.landmark.marker.id == 7 and sc.landmark.marker.dictionary == "DICT_4X4_50"
-    assert sc.landmark.marker.size == 0.3 and sc.landmark.n == 4
-    pts = sc.landmark.points
+    assert sc.scene.landmark.marker.id == 7 and sc.scene.landmark.marker.dictionary == "DICT_4X4_50"
+    assert sc.scene.landmark.marker.size == 0.3 and sc.scene.landmark.n == 4
+    pts = sc.scene.landmark.points
     # a square of side 0.3 m on the vertical plane through the centre (its normal along -x): x constant
     np.testing.assert_allclose(pts[:, 0], 5.0, atol=1e-12)
     sides = np.linalg.norm(np.diff(np.vstack([pts, pts[:1]]), axis=0), axis=1)

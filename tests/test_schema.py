@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import re
 import tomllib
 from pathlib import Path
@@ -80,10 +81,11 @@ def _built(sc, table: str):
     if not table:
         return tuple(getattr(sc, k) for k in ("seed", "success_threshold_px", "stop_threshold_px", "depth",
                                               "measurement", "sample_period_jitter", "depth_guess"))
-    return {"robot": (sc.geometry, sc.limits), "camera": sc.camera, "sonar": sc.sonar, "encoders": sc.encoders,
-            "control": sc.control, "calibration": sc.calibration,
+    robot = sc.robot
+    return {"robot": (robot.geometry, robot.limits), "camera": robot.camera, "sonar": robot.sonar, "encoders": robot.encoders,
+            "control": sc.controller.control, "calibration": sc.robot.calibration,
             # a [hand_occlusion] table left out is no hand at all; its field left out is the default
-            "hand_occlusion": sc.hand_occlusion or scenarios.HandOcclusion()}[table]
+            "hand_occlusion": sc.scene.hand_occlusion or scenarios.HandOcclusion()}[table]
 
 
 def test_the_envelopes_defaults():
@@ -101,3 +103,22 @@ def test_the_reference_page_has_every_field():
     for f in schema.fields():
         assert f"| `{f.name}` |" in page, f.path
     assert "## [[walls]]" in page and "## [control]" in page and "## Top level" in page
+
+
+def _declared_fields() -> dict[tuple[str, str], object]:
+    """(table, name) -> the dataclass field that declares it: the top level, [calibration], [hand_occlusion]."""
+    out = {("", k): f for k, (_part, f) in scenarios.top_level().items()}
+    for table, cls in (("calibration", scenarios.Calibration), ("hand_occlusion", scenarios.HandOcclusion)):
+        out.update({(table, f.name): f for f in dataclasses.fields(cls)})
+    return out
+
+
+def test_a_field_declared_on_its_dataclass_has_no_second_entry_in_docs():
+    """Those fields declare unit, range and meaning once, on the field (:func:`experiments.sim.parts.declared`):
+    ``schema.DOCS`` holds only the others, and the reference prints the declaration."""
+    declared = _declared_fields()
+    assert not set(declared) & set(schema.DOCS)
+    by = {(f.table, f.name): f for f in schema.fields()}
+    for key, field in declared.items():
+        d = scenarios.declaration(field)
+        assert (by[key].unit, by[key].range, by[key].doc) == (d.unit, d.range, d.doc), key

@@ -57,16 +57,6 @@ HEADERS = {t: f"[[{t}]]" for t in ("walls", "circles", "failures")}
 #: fill; the top level, [calibration] and [hand_occlusion] declare theirs on their fields (:func:`parts.declared`).
 #: Fields the dataclasses hold but the file does not are absent.
 DOCS: dict[tuple[str, str], tuple[str, str, str]] = {
-    ("", "name"): ("", "no '/', '\\', '.' or '..'", "the scenario's name (in results' folder names and tables)"),
-    ("", "seed"): ("", ">= 0", "seed of every random draw of a run (noise, jitter)"),
-    ("", "sample_period"): ("s", "> 0", "the control period T_s (the paper's 50 ms)"),
-    ("", "max_steps"): ("steps", ">= 1", "the run stops after this many periods"),
-    ("", "success_threshold_px"): ("px", "> 0", "the task succeeds if the true features end this close to s*"),
-    ("", "stop_threshold_px"): ("px", "> 0", "the robot stops when it believes its features this close to s* (default: the success threshold)"),
-    ("", "depth"): ("", "oracle, fixed, ekf", "where the estimator's depths come from while the landmark is seen"),
-    ("", "depth_guess"): ("m", "> 0", "the guessed landmark depth, required by depth = fixed and ekf"),
-    ("", "measurement"): ("", "geometric, image", "exact projections (with noise), or rendered frames through the pipeline of Fig. 5"),
-    ("", "sample_period_jitter"): ("s", "[0, sample_period / 3)", "standard deviation of the actual period around the nominal one (a normal draw, clipped to [0.1, 1.9] x sample_period)"),
     ("robot", "Dx"): ("m", "!= 0", "eq. (1): distance from the wheel axis to the pan axis along x_M"),
     ("robot", "Cx"): ("m", "", "eq. (1): camera centre from the pan axis, along the camera's optical axis"),
     ("robot", "Cy"): ("m", "", "eq. (1): camera centre from the pan axis, sideways"),
@@ -133,11 +123,6 @@ DOCS: dict[tuple[str, str], tuple[str, str, str]] = {
     ("control", "feature_gain"): ("", "(0, 1]", "weight of the measurement against eq. (5)'s prediction of the features (1: the measurement alone)"),
     ("control", "avoid_collisions"): ("", "true, false", "false: mu_coll stays 0, pure visual servoing (an ablation)"),
     ("control", "handle_occlusions"): ("", "true, false", "false: mu_occ stays 0 and a lost image leaves the last features (an ablation)"),
-    ("calibration", "Dx"): ("m", "", "error of the model's Dx (believed = true + this)"),
-    ("calibration", "Cx"): ("m", "", "error of the model's Cx"),
-    ("calibration", "Cy"): ("m", "", "error of the model's Cy"),
-    ("calibration", "f"): ("", "f + this > 0", "error of the model's focal length"),
-    ("hand_occlusion", "delay_steps"): ("steps", ">= 0", "the landmark is hidden from this many steps after the switch back from the avoidance (mu_coll < 0.5) to the end (Fig. 6)"),
     ("walls", "start"): ("m", "[x, y]", "one end of a wall segment"),
     ("walls", "end"): ("m", "[x, y]", "the other end"),
     ("walls", "height"): ("m", "> 0", "a wall lower than the landmark's points hides none of them"),
