@@ -8,7 +8,6 @@ no process is needed, one worker process where a worker has to die.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
@@ -1078,7 +1077,14 @@ def test_a_report_needs_cells(tmp_path):
 # --- the command line --------------------------------------------------------------------------------
 
 def cli(*words, out=None, scheduler=None, workers=None, no_progress=True):
-    return argparse.Namespace(args=list(words), out=out, scheduler=scheduler, workers=workers, no_progress=no_progress)
+    """``visloss sweep WORDS ...`` as the command line parses it."""
+    from experiments import cli as visloss_cli
+
+    argv = ["sweep", *words]
+    for flag, value in (("--out", out), ("--scheduler", scheduler), ("--workers", workers)):
+        if value is not None:
+            argv += [flag, str(value)]
+    return visloss_cli.build_parser(argv).parse_args(argv + (["--no-progress"] if no_progress else []))
 
 
 def test_the_command_line(tmp_path, client, capsys, monkeypatch, figures):
@@ -1100,8 +1106,9 @@ def test_the_command_line(tmp_path, client, capsys, monkeypatch, figures):
     assert printed[:2] == ["elsewhere/aggregate.csv", "elsewhere/table.csv"] and len(printed) == 7
     assert printed[-1] == "note: 1 runs stopped at max_steps before reaching the goal (success = False)"  # 20 steps
     for words in (("report",), ("report", "a", "b"), ("a.toml", "b.toml")):
-        with pytest.raises(sweep.SweepError, match="usage"):
-            sweep.main(cli(*words))
+        with pytest.raises(SystemExit):  # a usage error of the command line, before anything runs
+            cli(*words)
+        assert "usage: visloss sweep SPEC.toml|NAME" in capsys.readouterr().err
     RecordingCluster.made, RecordingCluster.instances = [], []
     monkeypatch.setattr(dd, "LocalCluster", RecordingCluster)
     assert sweep.main(cli("one.toml", out="own", workers=3)) == 0  # --workers: the size of its own cluster

@@ -295,6 +295,16 @@ def write_outputs(out: Path, rows: list[dict], curves: list[dict], cfg: dict, lo
     return paths
 
 
+def add_arguments(p) -> None:
+    """``visloss replay``'s arguments."""
+    p.add_argument("log", metavar="LOG", help="a ROS 1 or ROS 2 bag (sqlite3 or MCAP), or a .csv/.parquet log")
+    p.add_argument("--config", default=None, help="TOML of topics, geometry and depth source (default: LOG.visloss.toml "
+                                                  "if there is one, else the defaults of `visloss export`)")
+    p.add_argument("--estimators", nargs="+", help="names to replay (default: every registered estimator)")
+    p.add_argument("--out", default=None, help="results folder (default results/replay-<log name>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def main(args) -> int:
     log = Path(args.log)
     cfg = configs.load(args.config, log)

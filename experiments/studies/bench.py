@@ -3,7 +3,7 @@
 Side by side in one run, with ``scipy.integrate.solve_ivp`` per period (the
 tool a user would otherwise reach for) at rtol = atol = 1e-10, and each
 method's accuracy against the geometric ground truth. Run it as
-``visloss bench`` or ``python -m experiments.studies.bench``.
+``visloss bench``; its other sections (``--sweep``, ``--loop-only``, ``--throughput``) are flags of it.
 
 Timings are medians of repeated runs; on a shared machine treat them as
 orders of magnitude and compare ratios within one run.
@@ -15,12 +15,12 @@ import functools
 import math
 import os
 import platform
-import time
 
 import numpy as np
 
 import estimators
 from experiments import provenance
+from experiments.studies import options
 from experiments.studies.cases import random_state, relative_error
 from robot import geometric_flow
 N_POINTS = 9
@@ -169,9 +169,9 @@ def batch_sweep(sizes=(1, 10, 100, 1_000, 10_000, 100_000, 1_000_000), seed: int
         if fast is not None:
             fast.propagate(P, Q, TH, DT)  # its first call in this process loads the compiled loop
             t_nb = provenance.median_time(lambda: fast.propagate(P, Q, TH, DT), repeat, rounds)
-        t0 = time.perf_counter()
-        ejax.propagate(P, Q, TH, DT)
-        first = time.perf_counter() - t0
+        with provenance.Timer() as took:
+            ejax.propagate(P, Q, TH, DT)
+        first = took.seconds
         t_jx = provenance.median_time(lambda: ejax.propagate(P, Q, TH, DT), repeat, rounds)
         with jax.enable_x64(True):
             args = (jnp.asarray(P), jnp.asarray(Q), jnp.asarray(TH), jnp.full(B, DT), (g.Dx, g.Cx, g.Cy, exact.f))
@@ -204,22 +204,48 @@ def sweep_report(rows: list[dict]) -> str:
     return "\n".join([*sweep_head(), *map(sweep_line, rows)])
 
 
+def add_arguments(p) -> None:
+    """``visloss bench``'s arguments: the propagate table (and the closed loop) by default, or one section."""
+    p.add_argument("--batch", type=options.positive, default=100_000, help="batch size B (default 1e5)")
+    p.add_argument("--seed", type=options.count, default=0)
+    p.add_argument("--estimators", nargs="+", help="names to time (default: all registered)")
+    p.add_argument("--quick", action="store_true", help="B = 2000 (or a short sweep), for a smoke test")
+    p.add_argument("--slow-batch", type=options.positive, default=2000,
+                   help="batch for estimators declaring batched = False (they loop in Python; default 2000)")
+    p.add_argument("--no-loop", action="store_true",
+                   help="skip the closed-loop section (whole paper-sim processes against 1000 DOP853 periods, ~15 s)")
+    section = p.add_mutually_exclusive_group()  # each a section of its own, instead of the propagate table
+    section.add_argument("--sweep", action="store_true", help="exact vs exact-jax point-steps/s for B = 1 .. 1e6")
+    section.add_argument("--loop-only", action="store_true",
+                         help="only the closed-loop section (experiments.studies.bench_loop), with --process-rounds")
+    section.add_argument("--throughput", action="store_true",
+                         help="only closed-loop runs per second of `visloss sweep` with 1 and 2 Dask workers, with --runs")
+    p.add_argument("--process-rounds", type=options.positive, default=5,
+                   help="closed-loop processes the closed-loop section times (default 5)")
+    p.add_argument("--runs", type=options.positive, default=48,
+                   help="runs of each --throughput measurement (default 48)")
+
+
 def main(args) -> int:
-    """``visloss bench`` (arguments in :mod:`experiments.cli`)."""
+    """``visloss bench``: one section (``--sweep``, ``--loop-only``, ``--throughput``) or the propagate table
+    followed by the closed loop (not with ``--quick`` or ``--no-loop``), each row printed as it is measured."""
+    show = functools.partial(print, flush=True)
     if args.sweep:
         sizes = (1, 100, 10_000) if args.quick else (1, 10, 100, 1_000, 10_000, 100_000, 1_000_000)
-        show = functools.partial(print, flush=True)
         for line in sweep_head():
             show(line)
         batch_sweep(sizes, seed=args.seed, on_row=lambda r: show(sweep_line(r)))
         return 0
+    if args.loop_only or args.throughput:
+        from experiments.studies import bench_loop, bench_sweep
+
+        show(bench_loop.report(bench_loop.run(args.process_rounds)) if args.loop_only
+             else bench_sweep.report(bench_sweep.run(args.runs)))
+        return 0
     batch = 2000 if args.quick else args.batch
-    slow_batch = getattr(args, "slow_batch", 2000)
-    # each section, and each row, printed as it is measured: the whole bench takes minutes
     names = args.estimators
     if names and "exact" not in names:
         names = ["exact", *names]  # every ratio is to exact's row
-    show = functools.partial(print, flush=True)
     for line in report_head(batch):
         show(line)
     measured: list[dict] = []  # exact's row comes first: the base of every ratio
@@ -228,13 +254,13 @@ def main(args) -> int:
         measured.append(r)
         show(report_line(r, measured[0]))
 
-    rows = run(batch=batch, seed=args.seed, names=names, slow_batch=slow_batch, on_row=on_row)
+    rows = run(batch=batch, seed=args.seed, names=names, slow_batch=args.slow_batch, on_row=on_row)
     for line in report_targets(rows):
         show(line)
-    if not (args.quick or getattr(args, "no_loop", False)):
+    if not (args.quick or args.no_loop):
         from experiments.studies import bench_loop
 
         show("\nclosed loop: whole `visloss run paper-sim --estimator exact --no-figures` processes, "
              "against one-period DOP853 integrations timed around them (about a minute)")
-        show(bench_loop.report(bench_loop.run()))
+        show(bench_loop.report(bench_loop.run(args.process_rounds)))
     return 0

@@ -1,4 +1,5 @@
-"""Benchmark of issue #15's targets, side by side in one run: ``python -m experiments.studies.bench_loop``.
+"""The closed-loop section of ``visloss bench`` (alone: ``visloss bench --loop-only``): a whole closed-loop
+process against the integrations a user would otherwise pay for.
 
 (a) 1000 one-period ``solve_ivp`` DOP853 integrations of eq. (5) (n = 9, rtol = atol = 1e-10, the
     numpy right-hand side :func:`robot.interaction.psi_dot` of the ``scipy`` estimator);
@@ -9,20 +10,21 @@
 
 Targets: (b) <= (a), i.e. a closed-loop process costs at most 1000 DOP853 periods; (c) <= 4 us and
 >= 100x faster than one DOP853 period. On a shared machine the absolute times move with the load:
-the ratios, measured in one run, are what to compare. Min and median of the rounds are given.
+the ratios, measured in one run, are what to compare. Min and median of the rounds are given; every
+time is taken by :func:`experiments.provenance.round_times`.
 """
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+
+from experiments import provenance
 
 N_POINTS = 9
 DT = 0.05
@@ -46,26 +48,18 @@ def time_dop853(psi: np.ndarray, count: int = 1000, rounds: int = 3) -> list[flo
     def rhs(t, y):
         return psi_dot(y, QDOT, THETA + QDOT[2] * t, PAPER_SIM_GEOMETRY, 1.0)
 
-    out = []
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(count):
-            solve_ivp(rhs, (0.0, DT), psi, method="DOP853", rtol=1e-10, atol=1e-10)
-        out.append(time.perf_counter() - t0)
-    return out
+    def once():
+        solve_ivp(rhs, (0.0, DT), psi, method="DOP853", rtol=1e-10, atol=1e-10)
+
+    return [t * count for t in provenance.round_times(once, count, rounds)]
 
 
 def time_process(rounds: int = 5, scenario: str = "paper-sim", estimator: str = "exact") -> list[float]:
     """Wall seconds of whole ``visloss run SCENARIO --estimator ESTIMATOR --no-figures`` processes."""
-    out = []
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "experiments.cli", "run", scenario, "--estimator", estimator, "--no-figures",
                "--out", str(Path(tmp) / "run")]
-        for _ in range(rounds):
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
-            out.append(time.perf_counter() - t0)
-    return out
+        return provenance.round_times(lambda: subprocess.run(cmd, check=True, capture_output=True), 1, rounds)
 
 
 def time_exact_single(psi: np.ndarray, calls: int = 5000, rounds: int = 9, name: str = "exact") -> list[float]:
@@ -74,13 +68,7 @@ def time_exact_single(psi: np.ndarray, calls: int = 5000, rounds: int = 9, name:
 
     est = estimators.create(name)
     est.propagate(psi, QDOT, THETA, DT)  # a compiled path loads on its first call
-    out = []
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            est.propagate(psi, QDOT, THETA, DT)
-        out.append((time.perf_counter() - t0) / calls)
-    return out
+    return provenance.round_times(lambda: est.propagate(psi, QDOT, THETA, DT), calls, rounds)
 
 
 def run(process_rounds: int = 5) -> dict:
@@ -122,15 +110,3 @@ def report(r: dict) -> str:
         lines += [f"  4. exact-numba single <= 4 us:            {compiled[0] * 1e6:.2f} / {compiled[1] * 1e6:.2f} us",
                   f"  4. DOP853 period / exact-numba >= 100:    {period[0] / compiled[0]:.0f} / {period[1] / compiled[1]:.0f}"]
     return "\n".join(lines)
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--process-rounds", type=int, default=5, help="closed-loop processes to time (default 5)")
-    args = p.parse_args(argv)
-    print(report(run(args.process_rounds)))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -39,7 +39,7 @@ from experiments.sim import closed_loop
 from experiments.sim import overrides, scenario as scenarios
 from experiments.sim.metrics import pooled_stats, run_metrics
 from experiments.sim.runlog import RunLog
-from experiments.studies import runner
+from experiments.studies import options, runner
 from experiments.studies.runner import pool_size
 
 DEFAULT_SCENARIOS = ("paper-sim", "exp-like")
@@ -326,6 +326,24 @@ def cut_note(rows: list[dict], max_steps: dict[str, int], quick: bool) -> str | 
             "success is False and their final errors are those of unfinished runs")
 
 
+def add_arguments(p) -> None:
+    """``visloss compare``'s arguments."""
+    p.add_argument("--out", default="results/compare", help="results folder (default results/compare)")
+    p.add_argument("--scenario", action="append", metavar="NAME_OR_PATH",
+                   help="a built-in scenario or a TOML file; repeat for several (default: paper-sim and exp-like)")
+    p.add_argument("--estimators", nargs="+", help="names to compare (default: every registered estimator)")
+    p.add_argument("--seed", type=options.count, default=None, help="override every scenario's seed")
+    p.add_argument("--quick", action="store_true", help=f"at most {QUICK_MAX_STEPS} steps per run (what CI runs)")
+    p.add_argument("--measurement", choices=["geometric", "image"], default=None,
+                   help="override every scenario's measurement (image: rendered frames through the pipeline)")
+    options.add_set(p)
+    p.add_argument("--workers", type=options.positive, default=None,
+                   help="processes for the new runs (default: one per core, at least two runs each; 1: all in this process)")
+    p.add_argument("--pdf", action="store_true", help="also write the figures as PDF (default: PNG only)")
+    p.add_argument("--replay", metavar="MANIFEST", help="rerun exactly what a manifest.json describes")
+    options.add_no_progress(p)
+
+
 def main(args) -> int:
     if args.replay:
         manifest = provenance.read_json(args.replay, strict=False)  # manifests of older versions too
@@ -335,13 +353,9 @@ def main(args) -> int:
         sources = [overrides.apply(scenarios.load(p).source, args.set).source for p in paths]
         names, quick = args.estimators or default_estimators(), args.quick
     out = Path(args.out)
-    chosen = {}  # --workers and --pdf, passed only when given (run_compare's defaults otherwise)
-    if getattr(args, "workers", None) is not None:
-        chosen["workers"] = args.workers
-    if getattr(args, "pdf", False):
-        chosen["figure_formats"] = ("png", "pdf")
     rows = run_compare(sources, names, out, quick=quick, seed=args.seed, progress=not args.no_progress,
-                       argv=["visloss", *sys.argv[1:]], measurement=None if args.replay else args.measurement, **chosen)
+                       argv=["visloss", *sys.argv[1:]], measurement=None if args.replay else args.measurement,
+                       workers=args.workers, figure_formats=("png", "pdf") if args.pdf else ("png",))
     stored = provenance.read_json(out / "manifest.json") if (out / "manifest.json").is_file() else {}
     caps = {sc["name"]: sc["max_steps"] for sc in stored.get("scenarios", ()) if "name" in sc and "max_steps" in sc}
     print(format_table(rows, caps))

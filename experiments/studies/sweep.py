@@ -37,6 +37,7 @@ complete ``table.csv`` is never replaced by a partial one.
 
 from __future__ import annotations
 
+import argparse
 import copy
 import itertools
 import json
@@ -50,13 +51,13 @@ import numpy as np
 from experiments import provenance
 from experiments.sim import overrides, scenario as scenarios
 from experiments.sim.toml_values import plain_name
-from experiments.studies import runner
+from experiments.studies import options, runner
 from experiments.studies.sweep_cells import (PROBLEMS, Cell, cell_is_complete, cell_status, cut_short, data_sha256, table,
                                              write_cell)
 from experiments.studies.sweep_specs import SPEC_DIR, SweepError, describe_spec, load_spec, shipped_specs, spec_path, with_seeds
 
 __all__ = ["Cell", "PROBLEMS", "SweepError", "SweepStats", "cell_is_complete", "cell_status", "cut_short", "data_sha256", "SPEC_DIR", "describe_spec", "load_spec",
-           "main", "plan", "report", "run_cell", "run_sweep", "set_path", "shipped_specs", "spec_path", "table", "with_seeds", "write_cell"]
+           "Target", "add_arguments", "main", "plan", "report", "run_cell", "run_sweep", "set_path", "shipped_specs", "spec_path", "table", "with_seeds", "write_cell"]
 SPEC_FIELDS = {"name": str, "scenario": str, "estimators": list, "seeds": int, "seed_base": int,
                "runs_per_task": int, "max_steps": int, "grid": dict, "cells": list}
 METRICS = ("max_s_error_px", "rms_s_error_px", "final_s_error_px", "max_z_error_m", "rms_z_error_m", "drift_px_per_s",
@@ -317,24 +318,49 @@ def report(out: Path, allow_partial: bool = False) -> list[Path]:
     return paths + sweep_figures(df, params, dest)
 
 
-def main(args) -> int:
-    words = args.args
-    if words[0] == "report":
-        if len(words) != 2:
-            raise SweepError("usage: visloss sweep report DIR [--allow-partial]")
-        paths = report(Path(words[1]), allow_partial=getattr(args, "allow_partial", False))
-        print("\n".join(str(p) for p in paths))
-        if paths[0].parent.name == "partial":
-            print(f"a partial report (some cells missing or failing their check): written to {paths[0].parent}/")
-        import pandas as pd
+@dataclass(frozen=True)
+class Target:
+    """What ``visloss sweep`` is asked: run (or resume) the specification ``path`` (a file or a shipped name),
+    or, with ``report``, aggregate the sweep folder ``path``."""
 
-        short = cut_short(pd.read_csv(paths[1]))
-        if short:
-            print(f"note: {short} runs stopped at max_steps before reaching the goal (success = False)")
-        return 0
-    if len(words) != 1:
-        raise SweepError("usage: visloss sweep SPEC.toml|NAME [--seeds N] [--out DIR] [--scheduler ADDRESS] [--workers N]")
-    spec = with_seeds(load_spec(words[0]), getattr(args, "seeds", None))
+    path: str
+    report: bool = False
+
+
+class _TargetAction(argparse.Action):
+    """``SPEC.toml | NAME`` or the sub-action ``report DIR``, parsed into a :class:`Target`; any other number of
+    words is a usage error of the command line."""
+
+    def __call__(self, parser, namespace, words, option_string=None):
+        if words[0] == "report" and len(words) == 2:
+            target = Target(words[1], report=True)
+        elif words[0] != "report" and len(words) == 1:
+            target = Target(words[0])
+        else:
+            raise argparse.ArgumentError(self, "usage: visloss sweep SPEC.toml|NAME [--seeds N] or visloss sweep "
+                                               "report DIR [--allow-partial]")
+        setattr(namespace, self.dest, target)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """``visloss sweep``'s arguments."""
+    p.add_argument("target", nargs="+", action=_TargetAction, metavar="SPEC.toml | NAME | report DIR",
+                   help="a specification file, the name of a shipped one (`visloss sweeps`), or report DIR")
+    p.add_argument("--out", default=None, help="sweep folder (default results/sweep-<name>)")
+    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a LocalCluster)")
+    p.add_argument("--workers", type=options.positive, default=None, help="LocalCluster workers (default: one per core)")
+    p.add_argument("--seeds", type=options.positive, default=None,
+                   help="run this many seeds instead of the specification's (e.g. --seeds 4 for a first try)")
+    p.add_argument("--allow-partial", action="store_true",
+                   help="report: aggregate the cells that verify into DIR/partial/ even if some are missing or fail")
+    options.add_no_progress(p)
+
+
+def main(args: argparse.Namespace) -> int:
+    """``visloss sweep SPEC.toml|NAME`` or ``visloss sweep report DIR`` (:class:`Target`)."""
+    if args.target.report:
+        return _report_main(Path(args.target.path), args.allow_partial)
+    spec = with_seeds(load_spec(args.target.path), args.seeds)
     out = Path(args.out or f"results/sweep-{spec.get('name', 'sweep')}")
     stats = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress)
     for key, status in stats.repaired:
@@ -342,4 +368,17 @@ def main(args) -> int:
     print(f"{stats.cells} cells: {stats.skipped} already on disk, {stats.computed} computed ({stats.runs} runs) in "
           f"{stats.seconds:.1f} s = {stats.runs_per_second:.2f} runs/s")
     print(f"wrote {out}/ (cells/, table.csv, spec.json, manifest.json); `visloss sweep report {out}` draws it")
+    return 0
+
+
+def _report_main(folder: Path, allow_partial: bool) -> int:
+    paths = report(folder, allow_partial=allow_partial)
+    print("\n".join(str(p) for p in paths))
+    if paths[0].parent.name == "partial":
+        print(f"a partial report (some cells missing or failing their check): written to {paths[0].parent}/")
+    import pandas as pd
+
+    short = cut_short(pd.read_csv(paths[1]))
+    if short:
+        print(f"note: {short} runs stopped at max_steps before reaching the goal (success = False)")
     return 0

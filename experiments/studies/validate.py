@@ -17,6 +17,7 @@ import numpy as np
 
 import estimators
 from experiments import provenance
+from experiments.studies import options
 from experiments.studies.cases import Case, random_cases, random_state, relative_error, singular_cases
 from robot import geometric_flow
 EXACT_TOLERANCE = 1e-9
@@ -121,6 +122,17 @@ def write_results(rows: list[ValidationRow], orders: dict, out: Path, config: di
     for stem, fig in validate_figures(orders).items():
         paths += save_figure(fig, out, stem)
     return paths
+
+
+def add_arguments(p) -> None:
+    """``visloss validate``'s arguments."""
+    p.add_argument("--cases", type=options.positive, default=None,
+                   help="number of seeded random cases (default 200, 10 with --quick)")
+    p.add_argument("--seed", type=options.count, default=0, help="seed of the random cases (default 0)")
+    p.add_argument("--out", default="results/validate", help="folder for validate.json/csv and figures")
+    p.add_argument("--estimators", nargs="+", help="names to validate (default: all registered)")
+    p.add_argument("--quick", action="store_true", help="10 random cases unless --cases says otherwise, for a smoke test")
+    options.add_no_progress(p)
 
 
 def main(args) -> int:
