@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from experiments.studies import bench
 
@@ -27,3 +28,35 @@ def test_machine():
     m = bench.machine()
     assert m["cores"] >= 1 and 1 <= m["usable_cores"] <= m["cores"] and m["numpy"]
     assert set(m) == {"cpu", "cores", "usable_cores", "numpy", "jax", "numba"}
+
+
+def test_the_closed_loop_and_throughput_sections_are_flags_of_bench(monkeypatch, capsys):
+    """bench_loop's and bench_sweep's own command lines folded into ``visloss bench --loop-only`` and
+    ``--throughput``: their options reach them, and one section at a time."""
+    from experiments import cli
+    from experiments.studies import bench_loop, bench_sweep
+
+    seen = []
+    monkeypatch.setattr(bench_loop, "run", lambda rounds: seen.append(("loop", rounds)) or {})
+    monkeypatch.setattr(bench_loop, "report", lambda r: "loop report")
+    monkeypatch.setattr(bench_sweep, "run", lambda runs: seen.append(("throughput", runs)) or [])
+    monkeypatch.setattr(bench_sweep, "report", lambda rows: "throughput report")
+    assert cli.main(["bench", "--loop-only", "--process-rounds", "2"]) == 0
+    assert cli.main(["bench", "--throughput", "--runs", "6"]) == 0
+    assert seen == [("loop", 2), ("throughput", 6)]
+    assert capsys.readouterr().out.splitlines() == ["loop report", "throughput report"]
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["bench", "--loop-only", "--throughput"])
+    assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_the_timings_come_from_one_timer():
+    from experiments import provenance
+
+    calls = []
+    times = provenance.round_times(lambda: calls.append(1), repeat=3, rounds=4)
+    assert len(times) == 4 and len(calls) == 12 and all(t >= 0 for t in times)
+    assert provenance.median_time(lambda: None, repeat=2, rounds=3) >= 0
+    with provenance.Timer() as t:
+        pass
+    assert 0 <= t.seconds < 1

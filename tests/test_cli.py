@@ -99,3 +99,31 @@ def test_a_negative_worker_count_names_the_rule(capsys):
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args(["sweep", "spec.toml", "--workers", "-3"])
     assert "must be an integer >= 1, got -3" in capsys.readouterr().err
+
+
+def test_each_command_is_declared_by_its_module_and_dispatched_from_one_table():
+    """One table: each entry's module declares the command's arguments and runs it; naming a command
+    declares (and imports) only that one."""
+    import importlib
+
+    for name, command in cli.COMMANDS.items():
+        module = importlib.import_module(command.module)
+        assert callable(getattr(module, command.entry)), name
+        assert command.arguments is None or callable(getattr(module, command.arguments)), name
+    only = cli.build_parser(["compare", "--quick"])
+    subs = only._subparsers._group_actions[0].choices
+    assert list(subs) == list(cli.COMMANDS)
+    assert [a.dest for a in subs["run"]._actions] == ["help"]  # not declared: not named
+    assert "quick" in [a.dest for a in subs["compare"]._actions]
+
+
+def test_sweep_report_is_a_declared_sub_action(capsys):
+    from experiments.studies.sweep import Target
+
+    parse = cli.build_parser().parse_args
+    assert parse(["sweep", "report", "DIR"]).target == Target("DIR", report=True)
+    assert parse(["sweep", "paper-sim-noise", "--seeds", "4"]).target == Target("paper-sim-noise")
+    for words in (["report"], ["report", "a", "b"], ["a.toml", "b.toml"]):
+        with pytest.raises(SystemExit):
+            parse(["sweep", *words])
+        assert "usage: visloss sweep SPEC.toml|NAME" in capsys.readouterr().err

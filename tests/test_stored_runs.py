@@ -219,3 +219,30 @@ def test_workers_end_when_compare_is_killed(tmp_path):
     for w in left:
         os.kill(w, signal.SIGKILL)
     assert not left, "orphaned workers kept running"
+
+
+# --- the one runner: its integrity rule and its backends -------------------------------------------------
+
+def test_split_stored_reuses_what_verifies_and_names_what_fails(tmp_path):
+    from experiments.studies import runner
+
+    (tmp_path / "a").write_bytes(b"data")
+    kept = runner.file_checksums(tmp_path, ["a"])
+    assert runner.check_files(tmp_path, kept) is None
+    (tmp_path / "a").write_bytes(b"date")
+    assert runner.check_files(tmp_path, kept) == "a does not match its checksum (altered or damaged)"
+    assert runner.check_files(tmp_path, {"b": kept["a"]}) == "b is missing"
+    checks = {"ok": ("value", None), "none": (None, None), "bad": (None, "damaged")}
+    found = runner.split_stored(["ok", "none", "bad"], checks.get)
+    assert found.reused == [(0, "value")] and found.todo == [1, 2] and found.damaged == [(2, "damaged")]
+
+
+def test_every_backend_gives_the_same_results():
+    from experiments.studies import runner
+
+    tasks = [(i, 10) for i in range(5)]
+    inline = list(runner.execute(divmod, tasks))
+    assert inline == [(i, divmod(*t)) for i, t in enumerate(tasks)]
+    assert sorted(runner.execute(divmod, tasks, "pool", workers=2)) == inline
+    with pytest.raises(ValueError, match="backend must be one of inline, pool, dask"):
+        list(runner.execute(divmod, tasks, "threads"))
