@@ -29,7 +29,7 @@ from typing import Callable
 
 import numpy as np
 
-from estimators.base import DepthCrossingError
+from estimators.base import DepthCrossingError, Estimator
 from robot import features as feature_kinds
 from robot import platforms as platform_kinds
 from robot.features import Feature, Lines, Points, interpretation_normal, line_of_normal
@@ -178,11 +178,11 @@ class PlatformEstimator:
                 f"method={self.method!r}, substeps={self.substeps}, f={self.f})")
 
     def properties(self) -> dict[str, object]:
-        """The keys of :meth:`estimators.Estimator.properties`, with ``platform`` and ``features``."""
+        """:meth:`estimators.Estimator.properties` (its defaults where this class declares nothing), with ``platform``
+        and ``features``."""
         exact = self.method == "exact"
-        return {"name": self.method, "order": None if exact else TABLEAUS[self.method].order, "exact": exact,
-                "batched": True, "differentiable": False, "provides_covariance": False, "baseline": False,
-                "learns_depth": False, "platform": self.platform.name, "features": self.features.name}
+        return {**Estimator.properties(), "name": self.method, "order": None if exact else TABLEAUS[self.method].order,
+                "exact": exact, "batched": True, "platform": self.platform.name, "features": self.features.name}
 
     def propagate(self, psi, u, q, dt) -> np.ndarray:
         """``psi`` at ``t_k + dt`` with ``u`` held from the configuration ``q`` (class docstring); a depth that
