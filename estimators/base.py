@@ -40,8 +40,8 @@ To implement a new estimator
    goes in ``EstimatorState.memory`` as a frozen dataclass of its own (as
    :class:`estimators.ekf.FilterMemory`).
 5. Register it: ``estimators.register("my-name", MyEstimator)`` at run time
-   (a plain function returning an estimator works too; its properties are
-   read from what it builds, or given as ``properties={...}``), or in your
+   (a plain function returning an estimator works too, with its properties
+   given as ``properties={...}``: they are never read by building one), or in your
    package's ``pyproject.toml``::
 
        [project.entry-points."visloss.estimators"]
@@ -105,7 +105,9 @@ class Capabilities:
     """What an estimator is, as typed data (read by attribute, never by a string key): its ``order`` (``None``:
     exact or adaptive), whether it is ``exact``, ``batched`` (a leading batch axis in one call),
     ``differentiable`` (through JAX), whether it ``provides_covariance`` (a filter), is a comparison
-    ``baseline`` that does not reconstruct the motion, and ``learns_depth`` (its updates estimate depths)."""
+    ``baseline`` that does not reconstruct the motion, ``learns_depth`` (its updates estimate depths) and, for a
+    filter, the registered ``flow`` that carries its mean (a filter is never ``exact`` itself: its mean is its
+    flow's, its covariance a linearization or a sigma-point approximation)."""
 
     order: int | None = None
     exact: bool = False
@@ -114,6 +116,7 @@ class Capabilities:
     provides_covariance: bool = False
     baseline: bool = False
     learns_depth: bool = False
+    flow: str | None = None
 
     @classmethod
     def of(cls, properties) -> "Capabilities":
@@ -134,12 +137,16 @@ class EstimatorState:
 
 
 def order_label(properties: Mapping[str, Any]) -> str:
-    """``"exact"``, ``"baseline"``, the order as text, or ``"adaptive"`` (no fixed order), from properties."""
-    if properties["exact"]:
+    """``"exact"``, ``"baseline"``, a filter's flow (``"on exact"``), the order as text, or ``"adaptive"`` (no
+    fixed order), from properties."""
+    caps = Capabilities.of(properties)
+    if caps.exact:
         return "exact"
-    if properties["baseline"]:
+    if caps.baseline:
         return "baseline"
-    return str(properties["order"]) if properties["order"] else "adaptive"
+    if caps.flow:
+        return f"on {caps.flow}"
+    return str(caps.order) if caps.order else "adaptive"
 
 
 @dataclass(frozen=True)
@@ -177,6 +184,14 @@ class _class_or_instance:
         return functools.partial(self.func, cls if obj is None else obj)
 
 
+class _capabilities_attribute:
+    """``Estimator.capabilities``: the :class:`Capabilities` of :meth:`Estimator.properties`, read as an attribute of
+    the class (what it declares) or of an instance (with the values its options set)."""
+
+    def __get__(self, obj, cls) -> Capabilities:
+        return Capabilities.of((cls if obj is None else obj).properties())
+
+
 class Estimator:
     """Base class: checks inputs, normalizes shapes, and defines the stateful layer.
 
@@ -195,6 +210,8 @@ class Estimator:
     #: True for a filter that estimates the depths from the features itself (given none while the
     #: landmark is seen, it starts from a guess and learns them).
     learns_depth: ClassVar[bool] = False
+    #: A filter's flow: the registered name of the estimator that carries its mean (``None``: not a filter).
+    flow: ClassVar[str | None] = None
     #: How much of :meth:`propagate`'s checking the implementation does itself (private: built-ins only).
     _fast_path: ClassVar[FastPath] = FastPath()
 
@@ -235,7 +252,10 @@ class Estimator:
             "provides_covariance": self_or_cls.provides_covariance,
             "baseline": self_or_cls.baseline,
             "learns_depth": self_or_cls.learns_depth,
+            "flow": self_or_cls.flow,
         }
+
+    capabilities = _capabilities_attribute()
 
     @_class_or_instance
     def order_label(self_or_cls) -> str:

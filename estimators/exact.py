@@ -69,8 +69,9 @@ import math
 
 import numpy as np
 
-from estimators._checks import DepthCrossingError, check_result, in_domain, screen_single_sample
+from estimators._checks import DepthCrossingError, check_inputs, check_result, in_domain, screen_single_sample
 from estimators.base import Estimator, FastPath
+from estimators.jacobians import central_input_jacobians
 from robot.formulas import sinc
 
 _DENSE_SUBINTERVALS = 64
@@ -298,3 +299,38 @@ class ExactEstimator(Estimator):
     def _propagate(self, psi, qdot, theta, dt):
         g = self.geometry
         return exact_flow(psi, qdot, theta, dt, g.Dx, g.Cx, g.Cy, self.f)
+
+    def state_jacobian(self, psi, qdot, theta, dt) -> np.ndarray:
+        """``F = d Phi / d psi`` ``(3n, 3n)`` of the exact flow, eq. (5)-(6), analytic (the filters' linearization):
+        ``X1 = X z / z1``, ``Y1 = N / z1``, ``z1 = z (ca + sa Y / f) + bz`` with ``N = z (ca Y - sa f) + f by``."""
+        psi2, qdot2, theta2, dt2, single = check_inputs(psi, qdot, theta, dt)
+        if not single:
+            raise ValueError(f"psi must have shape (3n,) for a Jacobian, got shape {np.shape(psi)}")
+        p, g, f = psi2[0], self.geometry, self.f
+        v, w, pan = (float(x) for x in qdot2[0])
+        ca, sa, bz, by, _, _ = flow_coefficients(v, w, pan, float(theta2[0]), float(dt2[0]), g.Dx, g.Cx, g.Cy,
+                                                 math.sin, math.cos, sinc_scalar)
+        n = p.size // 3
+        X, Y, z = p[0 : 2 * n : 2], p[1 : 2 * n : 2], p[2 * n :]
+        z1 = z * (ca + sa * Y / f) + bz
+        N = z * (ca * Y - sa * f) + f * by  # f y1
+        dz1_dY, dz1_dz = z * sa / f, ca + sa * Y / f
+        dN_dY, dN_dz = z * ca, ca * Y - sa * f
+        F = np.zeros((3 * n, 3 * n))
+        i = np.arange(n)
+        ix, iy, iz = 2 * i, 2 * i + 1, 2 * n + i
+        F[ix, ix] = z / z1
+        F[ix, iy] = -X * z * dz1_dY / z1**2
+        F[ix, iz] = X / z1 - X * z * dz1_dz / z1**2
+        F[iy, iy] = (dN_dY * z1 - N * dz1_dY) / z1**2
+        F[iy, iz] = (dN_dz * z1 - N * dz1_dz) / z1**2
+        F[iz, iy] = dz1_dY
+        F[iz, iz] = dz1_dz
+        return F
+
+    def input_jacobians(self, psi, qdot, theta, dt) -> tuple[np.ndarray, np.ndarray]:
+        """``G = d Phi / d qdot`` ``(3n, 3)`` and ``g_T = d Phi / d T`` ``(3n,)``: central differences of the exact
+        flow without its depth check (a step away, a state next to the bound may no longer be cleared)."""
+        g = self.geometry
+        return central_input_jacobians(
+            lambda p, q, th, T: exact_flow(p, q, th, T, g.Dx, g.Cx, g.Cy, self.f, check_depth=False), psi, qdot, theta, dt)

@@ -14,10 +14,11 @@ is skipped, so one broken package cannot break the others.
 
 Each name has a :class:`EstimatorSpec` (as Gymnasium's ``EnvSpec``): its
 factory and its declared properties. A class declares its own; a plain
-function may declare them at registration (``register(name, fn,
-properties={...})``), or they are read from the estimator it builds with no
-options. So every factory works wherever properties are read: ``visloss
-run``, ``compare``, ``estimators``.
+function declares them at registration (``register(name, fn,
+properties={...})``) or as its own ``properties`` attribute (a mapping, for
+an entry point that names a function). :func:`spec` never builds an
+estimator to read them, so every factory works wherever properties are
+read (``visloss run``, ``compare``, ``estimators``) without running it.
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ _BUILTINS: dict[str, str] = {
     "hold-last": "estimators.hold_last:HoldLastEstimator",
     "ekf": "estimators.ekf:EKFEstimator",
     "ukf": "estimators.ukf:UKFEstimator",
+    "ekf-rk4": "estimators.ekf:EKFRK4Estimator",
+    "ukf-rk4": "estimators.ukf:UKFRK4Estimator",
     "exact-jax": "estimators.exact_jax:ExactJaxEstimator",
 }
 #: What each built-in declares where it differs from :meth:`Estimator.properties`'s defaults, so that listing
@@ -54,8 +57,10 @@ _BUILTIN_PROPERTIES: dict[str, dict[str, Any]] = {
     "casadi": {},
     "scipy": {"order": 8, "batched": False},
     "hold-last": {"baseline": True},
-    "ekf": {"exact": True, "provides_covariance": True, "learns_depth": True},
-    "ukf": {"provides_covariance": True, "learns_depth": True},
+    "ekf": {"provides_covariance": True, "learns_depth": True, "flow": "exact"},
+    "ukf": {"provides_covariance": True, "learns_depth": True, "flow": "exact"},
+    "ekf-rk4": {"provides_covariance": True, "learns_depth": True, "flow": "rk4"},
+    "ukf-rk4": {"provides_covariance": True, "learns_depth": True, "flow": "rk4"},
     "exact-jax": {"exact": True, "differentiable": True},
     "exact-numba": {"exact": True},
 }
@@ -102,9 +107,10 @@ def register(name: str, factory: str | Callable[..., Any], *, overwrite: bool = 
              properties: Mapping[str, Any] | None = None) -> None:
     """Register ``factory`` (a callable returning an estimator, or a ``"module:attr"`` string) as ``name``.
 
-    ``properties`` (optional) declares what the factory builds, with the keys of
-    :meth:`estimators.Estimator.properties`; without it they are read from the class, or from the
-    estimator the factory builds with no options.
+    ``properties`` declares what the factory builds, with the keys of :meth:`estimators.Estimator.properties`
+    (the others take the base class's defaults); without it they are read from the class, or from a
+    function's own ``properties`` mapping. A plain function with neither cannot be described: :func:`spec`
+    raises ``TypeError`` for it rather than call it.
     """
     if not isinstance(name, str) or not name:
         raise ValueError(f"name must be a non-empty string, got name = {name!r}")
@@ -205,15 +211,24 @@ def spec(name: str) -> EstimatorSpec:
         props = {**Estimator.properties(), "name": name, **props}
         _declared[name] = props
     if props is None:
-        source = factory if isinstance(factory, type) and hasattr(factory, "properties") else None
-        if source is None:  # a plain function: what it builds declares them
-            source = factory()
-            if not hasattr(source, "properties"):
-                raise TypeError(f"estimator {name!r}: its factory built {type(source).__name__}, which has no "
-                                "properties(); subclass estimators.Estimator or pass properties= to register")
-        props = source.properties()
+        props = _factory_properties(name, factory)
         _declared[name] = props
     return EstimatorSpec(name, factory, dict(props))
+
+
+def _factory_properties(name: str, factory) -> dict[str, Any]:
+    """What ``factory`` declares without being called: a class's ``properties()``, or a function's ``properties``
+    mapping over the base class's defaults; else a ``TypeError`` saying how to declare them."""
+    if isinstance(factory, type) and hasattr(factory, "properties"):
+        return factory.properties()
+    declared = getattr(factory, "properties", None)
+    if isinstance(declared, Mapping):
+        from estimators.base import Estimator
+
+        return {**Estimator.properties(), "name": name, **declared}
+    raise TypeError(f"estimator {name!r}: its factory {factory!r} declares no properties, and spec() does not build an "
+                    f"estimator to read them; register it with properties={{...}} (the keys of Estimator.properties()), "
+                    "give the function a properties mapping, or register an estimators.Estimator subclass")
 
 
 def declared_properties(name: str) -> dict[str, Any]:

@@ -1,9 +1,9 @@
-"""``ukf``: the unscented Kalman filter on the exact flow (filterpy's ``UnscentedKalmanFilter``).
+"""``ukf`` and ``ukf-rk4``: the unscented Kalman filter (filterpy's ``UnscentedKalmanFilter``) over a flow.
 
-The same model, options and interface as :class:`estimators.ekf.EKFEstimator`
-(``docs/filters.md``); only the prior differs: the sigma points go through
-the exact flow in one batched call, so the predicted mean is their weighted
-mean, not the closed form.
+The same model, options and interface as every :class:`estimators.kalman.KalmanFilter`
+(``docs/filters.md``); only the prior differs from the EKF's: the sigma points go
+through the flow in one batched call, so the predicted mean is their weighted
+mean, not the flow's own. ``ukf`` runs on ``exact``, ``ukf-rk4`` on ``rk4``.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from estimators._checks import positive, scalar
 from estimators.base import EstimatorState, Measurement
-from estimators.ekf import EKFEstimator, remember
+from estimators.kalman import KalmanFilter, remember
 
 
 def joseph_update(P: np.ndarray, K: np.ndarray, idx: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -31,28 +31,28 @@ def joseph_update(P: np.ndarray, K: np.ndarray, idx: np.ndarray, R: np.ndarray) 
     return 0.5 * (out + out.T)
 
 
-class _ExactFlowUKF(UnscentedKalmanFilter):
-    """filterpy's UKF with its sigma points sent through the exact flow in one batched call."""
+class _BatchedFlowUKF(UnscentedKalmanFilter):
+    """filterpy's UKF with its sigma points sent through the flow in one batched call."""
 
     def compute_process_sigmas(self, dt, fx=None, **fx_args):
         sigmas = self.points_fn.sigma_points(self.x, self.P)
         self.sigmas_f = self.fx(sigmas, dt, **fx_args)
 
 
-class UKFEstimator(EKFEstimator):
-    """Unscented Kalman filter on the exact flow (filterpy's ``UnscentedKalmanFilter``, Merwe sigma points).
+class UKFEstimator(KalmanFilter):
+    """Unscented Kalman filter over a flow (filterpy's ``UnscentedKalmanFilter``, Merwe sigma points).
 
-    The same model, options and interface as :class:`EKFEstimator`; the prior
-    comes from the sigma points sent through the exact flow (``Q`` still the
+    The same model, options and interface as :class:`~estimators.kalman.KalmanFilter`; the prior
+    comes from the sigma points sent through the flow (``Q`` still the
     linearized ``G Sigma G'`` of the velocity noise). ``alpha``, ``beta``,
     ``kappa``: the sigma points' spread (``alpha`` small keeps them in front
     of the camera under a large depth variance).
     """
 
     name = "ukf"
-    # The predicted mean is the sigma points' weighted mean, not the closed form: off by the
-    # unscented transform's error (~6e-6 relative over a 50 ms period at paper-sim's speeds).
-    exact = False
+    # The predicted mean is the sigma points' weighted mean, not the flow's: off by the unscented
+    # transform's error (docs/filters.md).
+    flow = "exact"
 
     def __init__(self, geometry=None, *, alpha: float = 0.1, beta: float = 2.0, kappa: float = 0.0, **options):
         super().__init__(geometry, **options)
@@ -60,15 +60,15 @@ class UKFEstimator(EKFEstimator):
         self.beta = positive("beta", beta, allow_zero=True)
         self.kappa = scalar("kappa", kappa)
 
-    def _ukf(self, dim_x: int, dim_z: int, hx=None) -> _ExactFlowUKF:
+    def _ukf(self, dim_x: int, dim_z: int, hx=None) -> _BatchedFlowUKF:
         points = MerweScaledSigmaPoints(dim_x, alpha=self.alpha, beta=self.beta, kappa=self.kappa)
-        return _ExactFlowUKF(dim_x, dim_z, 1.0, hx, self._batched_flow, points)
+        return _BatchedFlowUKF(dim_x, dim_z, 1.0, hx, self._batched_flow, points)
 
     def _batched_flow(self, sigmas, dt, qdot=None, theta=None):
         return self._filter_flow(sigmas, qdot, theta, dt)
 
     def predict(self, state: EstimatorState, qdot, theta, dt) -> EstimatorState:
-        """Filterpy's UKF predict: sigma points through the exact flow, plus ``Q`` (in the filter's coordinates)."""
+        """Filterpy's UKF predict: sigma points through the flow, plus ``Q`` (in the filter's coordinates)."""
         psi, phi, P, _, Q = self._filter_prior(state, qdot, theta, dt)
         ukf = self._ukf(psi.size, 1)
         ukf.x, ukf.P, ukf.Q = phi, P, Q
@@ -88,3 +88,10 @@ class UKFEstimator(EKFEstimator):
         ukf.update(values, R=R)
         nis = float(ukf.y @ ukf.SI @ ukf.y)
         return self._finish(state, ukf.x, joseph_update(P, ukf.K, idx, R), nis, idx.size, seen=measurement.z is None)
+
+
+class UKFRK4Estimator(UKFEstimator):
+    """``ukf-rk4``: the unscented Kalman filter over ``rk4``'s flow."""
+
+    name = "ukf-rk4"
+    flow = "rk4"

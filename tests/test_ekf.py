@@ -21,13 +21,15 @@ from helpers import GEOMETRIES, make_estimator, random_case, rel_err
 FILTERS = ("ekf", "ukf")
 
 
-@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("name", FILTERS + ("ekf-rk4", "ukf-rk4"))
 def test_registered_with_covariance(name):
+    """A filter is never exact itself: its capabilities name the flow that carries its mean."""
     est = estimators.create(name)
-    props = type(est).properties()
-    assert props["name"] == name and props["provides_covariance"] and props["learns_depth"]
-    # the EKF's predicted mean is the closed form; the UKF's is the sigma points' mean (not exact)
-    assert props["exact"] == (name == "ekf")
+    caps = estimators.capabilities(name)
+    assert caps == est.capabilities == estimators.Capabilities.of(type(est).properties())
+    assert caps.provides_covariance and caps.learns_depth and not caps.exact and caps.order is None
+    assert caps.flow == ("rk4" if name.endswith("rk4") else "exact") == est.flow_estimator.name
+    assert est.order_label() == f"on {caps.flow}"
 
 
 @pytest.mark.parametrize("name", FILTERS)

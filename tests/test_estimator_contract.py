@@ -30,7 +30,7 @@ from helpers import (
 
 NAMES = estimators.names()
 PROPERTY_KEYS = {"name", "order", "exact", "batched", "differentiable", "provides_covariance", "baseline",
-                 "learns_depth"}
+                 "learns_depth", "flow"}
 
 
 @pytest.fixture(params=NAMES)
@@ -66,6 +66,11 @@ def test_properties_declared(name):
     assert props["order"] is None or (isinstance(props["order"], int) and props["order"] >= 1)
     if props["exact"]:
         assert props["order"] is None  # a closed form has no step-size order
+    caps = est.capabilities
+    assert caps == estimators.capabilities(name) == estimators.spec(name).capabilities
+    if caps.flow is not None:  # a filter over a registered flow: never exact itself, and its flow is no filter
+        assert caps.provides_covariance and not caps.exact and caps.flow in estimators.names()
+        assert not estimators.capabilities(caps.flow).provides_covariance
 
 
 # -- accuracy against both references ------------------------------------------------

@@ -143,10 +143,12 @@ def test_a_plain_function_factory_works_everywhere(scratch_names):
     def filter_factory(**options):
         return estimators.get("ekf")(**options)
 
-    estimators.register("test-filter-factory", filter_factory)
+    estimators.register("test-filter-factory", filter_factory,
+                        properties={"provides_covariance": True, "learns_depth": True, "flow": "exact"})
     spec = estimators.spec("test-filter-factory")
     assert spec.factory is filter_factory and spec.name == "test-filter-factory"
-    assert spec["provides_covariance"] and spec["learns_depth"] and spec["exact"]
+    caps = spec.capabilities
+    assert caps.provides_covariance and caps.learns_depth and caps.flow == "exact" and not caps.exact
     # run-time use reads the spec: filter tuning and the depth guess reach the function's options
     sc = scenario.with_fields(scenario.load("exp-like"), depth="ekf", depth_guess=1.5, max_steps=3)
     est = tuning.create_estimator(sc, "test-filter-factory")
@@ -162,11 +164,22 @@ def test_a_plain_function_factory_works_everywhere(scratch_names):
         estimators.register("test-bad-props", FrozenEstimator, properties=["baseline"])
 
 
-def test_a_factory_that_builds_no_estimator_is_named(scratch_names):
-    scratch_names.append("test-not-an-estimator")
-    estimators.register("test-not-an-estimator", lambda **o: object())
-    with pytest.raises(TypeError, match="test-not-an-estimator"):
+def test_spec_of_a_plain_function_never_calls_it(scratch_names):
+    """spec() reads what a factory declares; a function that declares nothing is a TypeError saying how to
+    declare it, not a call (a factory may be costly, or need options)."""
+    scratch_names += ["test-not-an-estimator", "test-attr-declared"]
+
+    def refuses(**options):
+        raise AssertionError("spec() called the factory")
+
+    estimators.register("test-not-an-estimator", refuses)
+    with pytest.raises(TypeError, match=r"'test-not-an-estimator'.*properties=\{\.\.\.\}"):
         estimators.spec("test-not-an-estimator")
+    refuses.properties = {"order": 2}  # a function attribute declares them too (an entry point's function)
+    estimators.register("test-attr-declared", refuses)
+    caps = estimators.spec("test-attr-declared").capabilities
+    assert caps.order == 2 and not caps.exact and caps.batched
+    assert estimators.declared_properties("test-attr-declared")["name"] == "test-attr-declared"
 
 
 @pytest.mark.parametrize("bad", [None, 3, 1.5, ["exact"]])
