@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import sys
+import types
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -180,3 +183,24 @@ def test_arm_twist_is_the_toolbox_jacobian(rng):
         np.testing.assert_allclose(twist[b], panda.jacobe(q[b]) @ u[b], rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(arm.advance(q, u, 0.1), q + 0.1 * u, rtol=1e-15)
     assert len(arm.limits.high) == 7
+
+
+def test_the_docs_example_platform_works(monkeypatch):
+    # docs/platforms.md's "Adding one" code, run as written: a drone with a constant twist has the screw flow
+    from estimators.platform_flows import PlatformEstimator
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "platforms.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
+    module = types.ModuleType("docs_platform_example")
+    monkeypatch.setitem(sys.modules, module.__name__, module)  # dataclasses look their module up
+    try:
+        exec(compile(code, "docs/platforms.md", "exec"), module.__dict__)
+        drone = platforms.create("drone")
+        np.testing.assert_array_equal(drone.camera_twist([1.0, 0.5, 0.2, 0.3], ()), [0.5, -0.2, 1.0, 0.0, -0.3, 0.0])
+        psi = np.array([0.1, -0.2, 3.0])
+        exact = PlatformEstimator("drone", method="exact").propagate(psi, [1.0, 0.5, 0.2, 0.3], None, 0.2)
+        rk4 = PlatformEstimator("drone", substeps=20).propagate(psi, [1.0, 0.5, 0.2, 0.3], None, 0.2)
+        np.testing.assert_allclose(exact, rk4, atol=1e-10)
+    finally:
+        if "drone" in platforms.names():
+            platforms.unregister("drone")
