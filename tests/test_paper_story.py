@@ -14,6 +14,7 @@ import pytest
 
 from experiments.sim import closed_loop, metrics
 from experiments.sim import scenario as scenarios
+from robot.sim.world import CircularObstacle, Wall
 
 FAILURE = (50, 200)  # Sec. III-E: after 50 steps, during 200 steps
 
@@ -37,8 +38,8 @@ def test_task_is_performed_despite_the_occluding_obstacles(story):
     sc, log, m, _ = story
     assert m["success"] is True and m["collided"] is False and m["aborted"] is None
     assert m["final_feature_error_px"] < sc.success_threshold_px
-    assert sum(isinstance(o, scenarios.CircularObstacle) for o in sc.world.obstacles) == 1
-    assert sum(isinstance(o, scenarios.Wall) for o in sc.world.obstacles) == 1
+    assert sum(isinstance(o, CircularObstacle) for o in sc.world.obstacles) == 1
+    assert sum(isinstance(o, Wall) for o in sc.world.obstacles) == 1
 
 
 def test_at_the_beginning_no_risk_of_collision_and_pure_visual_servoing(story):
