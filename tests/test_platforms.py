@@ -89,6 +89,9 @@ def test_bad_inputs_name_the_parameter():
         pan.camera_twist([0.1, 0.2], [0.0])
     with pytest.raises(ValueError, match=r"q must be finite, got q\[0\] = nan"):
         pan.camera_twist([0.1, 0.2, 0.3], [np.nan])
+    with pytest.raises(ValueError, match=r"q is required for platform 'cart-pan': q = \(theta \[rad\]\)"):
+        pan.camera_twist([0.1, 0.2, 0.3], None)
+    np.testing.assert_array_equal(platforms.FreeCamera().camera_twist(np.ones(6), None), np.ones(6))
     with pytest.raises(ValueError, match="dt must be >= 0"):
         pan.advance([0.0], [0.1, 0.2, 0.3], -1.0)
     with pytest.raises(ValueError, match="geometry must be a RobotGeometry"):

@@ -8,12 +8,14 @@ Built-ins: ``cart-pan`` (the paper's robot, the default), ``cart-fixed``, ``free
 ``panda`` (needs ``pip install "visloss[arm]"``). See :mod:`robot.platforms.base` to add one.
 """
 
+from robot.platforms.arm import Arm
 from robot.platforms.base import InputLimits, Platform
 from robot.platforms.cart import CartFixed, CartPan, planar_twist
 from robot.platforms.free_camera import FreeCamera
 from robot.platforms.registry import DEFAULT, ENTRY_POINT_GROUP, PlatformPluginWarning, create, get, names, register, unregister
 
 __all__ = [
+    "Arm",
     "DEFAULT",
     "ENTRY_POINT_GROUP",
     "CartFixed",

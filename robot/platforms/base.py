@@ -90,7 +90,12 @@ class Platform(ABC):
         return self._advance(q, u, dt)
 
     def check(self, u, q) -> tuple[np.ndarray, np.ndarray]:
-        """``u`` and ``q`` as finite float arrays of this platform's sizes, or a ``ValueError`` naming the bad one."""
+        """``u`` and ``q`` as finite float arrays of this platform's sizes, or a ``ValueError`` naming the bad one
+        (``q = None`` stands for the empty configuration of a platform that has none)."""
+        if q is None:
+            if self.configuration:
+                raise ValueError(f"q is required for platform {self.name!r}: q = ({', '.join(self.configuration)})")
+            q = ()
         u, q = require_finite("u", u), require_finite("q", q)
         for label, arr, names in (("u", u, self.inputs), ("q", q, self.configuration)):
             if arr.ndim == 0 or arr.shape[-1] != len(names):
