@@ -117,15 +117,20 @@ def estimator_tolerance(name: str) -> float:
     """Tolerance at dt <= 50 ms; for an unknown (plugin) estimator, by its declared properties."""
     if name in ESTIMATOR_TOLERANCE:
         return ESTIMATOR_TOLERANCE[name]
-    return ESTIMATOR_TOLERANCE["exact"] if estimators.spec(name)["exact"] else ESTIMATOR_TOLERANCE["euler"]
+    caps = estimators.capabilities(name)
+    if caps.flow is not None:  # a filter's mean is its flow's, or (UKF) its sigma points' mean: ~6e-6 off in 50 ms
+        return max(estimator_tolerance(caps.flow), 2e-5)
+    return ESTIMATOR_TOLERANCE["exact"] if caps.exact else ESTIMATOR_TOLERANCE["euler"]
 
 
 def scheme_order(name: str) -> int | None:
     """Order of the step-size error, None for the reference tier."""
     if name in REFERENCE_TIER:
         return None
-    props = estimators.create(name).properties()  # the order its options give it
-    return None if props["exact"] else (props["order"] or 1)
+    caps = estimators.create(name).capabilities  # the order its options give it
+    if caps.flow is not None:  # a filter's mean is its flow's
+        return scheme_order(caps.flow)
+    return None if caps.exact else (caps.order or 1)
 
 
 def tolerance(name: str, dt: float) -> float:

@@ -15,7 +15,7 @@ def test_batch_is_declared_not_timed():
     by = {r["estimator"]: r for r in rows}
     assert by["exact"]["B"] == by["euler"]["B"] == 300
     assert by["solve_ivp DOP853 1e-10"]["B"] == by["solve_ivp RK45 1e-10"]["B"] == 40  # batched = False
-    assert by["ukf"]["B"] == (300 if bench.estimators.spec("ukf").properties["batched"] else 40)
+    assert by["ukf"]["B"] == (300 if bench.estimators.capabilities("ukf").batched else 40)
     for r in rows:
         assert np.isclose(r["point_steps_per_s"], bench.N_POINTS / (r["ns_per_sample"] * 1e-9))
         assert r["ns_per_sample_min"] <= r["ns_per_sample"]

@@ -149,10 +149,12 @@ LOSS_BOUND_PX = {
 def _bound(name: str) -> float | None:
     if name in LOSS_BOUND_PX:
         return LOSS_BOUND_PX[name]
-    props = estimators.get(name).properties()
-    if props["baseline"]:
+    caps = estimators.capabilities(name)
+    if caps.baseline:
         return None
-    return 1e-4 if props["exact"] else 200.0  # a plugin: the tier its properties claim
+    if caps.flow is not None:  # a filter's mean is its flow's, or (UKF) its sigma points' mean: 1.2e-8 px off here
+        return max(_bound(caps.flow), 1e-6)
+    return 1e-4 if caps.exact else 200.0  # a plugin: the tier its capabilities claim
 
 
 @pytest.mark.parametrize("name", estimators.names())

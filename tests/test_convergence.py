@@ -50,7 +50,7 @@ SUBSTEPS = {"euler": ((1, 2, 4, 8, 16), 0.15), "rk4": ((1, 2, 4, 8), 0.3), "abm4
 def test_every_fixed_order_scheme_is_checked():
     """Each registered estimator that declares an order and takes sub-steps has its convergence test."""
     fixed = [n for n in estimators.names()
-             if estimators.spec(n)["order"] and not estimators.spec(n)["exact"] and "substeps" in
+             if estimators.capabilities(n).order and not estimators.capabilities(n).exact and "substeps" in
              estimators.get(n).__init__.__code__.co_varnames]
     assert fixed and set(fixed) <= set(SUBSTEPS), fixed
 

@@ -49,8 +49,8 @@ numba = pytest.importorskip("numba")
 
 def test_registered_with_numba():
     assert "exact-numba" in estimators.names()
-    props = estimators.spec("exact-numba").properties
-    assert props["exact"] and props["batched"] and props["order"] is None
+    caps = estimators.spec("exact-numba").capabilities
+    assert caps.exact and caps.batched and caps.order is None
 
 
 def test_agrees_with_exact(rng):
