@@ -107,3 +107,40 @@ def test_layout_split_join_and_errors():
         features.get("ellipses")
     with pytest.raises(ValueError, match=r"twist must have shape \(\.\.\., 6\)"):
         pts.psi_dot(psi, np.zeros(3))
+
+
+def _mvtb_delta_step(v) -> np.ndarray:
+    """MVTB's pose step ``SE3.Delta(v) = trnorm(I + [v]^)`` (spatialmath: keep ``a``, ``n = o x a``, ``o = a x n``)."""
+    T = np.eye(4)
+    T[:3, :3] += np.array([[0, -v[5], v[4]], [v[5], 0, -v[3]], [-v[4], v[3], 0]])
+    T[:3, 3] = v[:3]
+    o, a = T[:3, 1], T[:3, 2]
+    n = np.cross(o, a)
+    o = np.cross(a, n)
+    T[:3, :3] = np.column_stack([n / np.linalg.norm(n), o / np.linalg.norm(o), a / np.linalg.norm(a)])
+    return T
+
+
+def test_point_ibvs_repeats_mvtb_simulation():
+    # MVTB's IBVS (tests/data/mvtb_ibvs.json): v = -lambda pinv(L) e, then pose = pose @ SE3.Delta(v); with our
+    # point matrix and that step the run is MVTB's to round-off accumulated over 40 steps (1e-12)
+    run = json.loads((Path(__file__).parent / "data" / "mvtb_ibvs.json").read_text())
+    f, gain = run["f"], run["lambda"]
+    world = np.array(run["points_world"])
+    p_star = np.array(run["p_star"])
+    pose = np.array(run["pose_0"])
+    for uv_ref, vel_ref, pose_ref in zip(run["uv"], run["velocity"], run["pose"]):
+        inv = np.linalg.inv(pose)
+        P = world @ inv[:3, :3].T + inv[:3, 3]
+        s, z = Points.from_camera_points(P, f)
+        np.testing.assert_allclose(s, uv_ref, rtol=1e-12, atol=1e-12)
+        e = (s - p_star).ravel()  # point after point: MVTB's column-wise flattening of its 2 x N array
+        v = -gain * np.linalg.pinv(Points().interaction(s, z, f)) @ e
+        step = _mvtb_delta_step(v)
+        # MVTB records the step's tr2delta: its translation and vex(R - I)
+        R = step[:3, :3] - np.eye(3)
+        np.testing.assert_allclose(np.r_[step[:3, 3], 0.5 * (R[2, 1] - R[1, 2]), 0.5 * (R[0, 2] - R[2, 0]),
+                                         0.5 * (R[1, 0] - R[0, 1])], vel_ref, rtol=1e-10, atol=1e-12)
+        pose = pose @ step
+        np.testing.assert_allclose(pose, pose_ref, rtol=1e-12, atol=1e-12)
+    assert np.abs(s - p_star).max() < 0.05  # the run converges toward the goal's image

@@ -1,4 +1,5 @@
-"""Write tests/data/mvtb_interaction.json: Corke's Machine Vision Toolbox's interaction matrices for seeded inputs.
+"""Write tests/data/mvtb_interaction.json and mvtb_ibvs.json: Corke's Machine Vision Toolbox's interaction
+matrices for seeded inputs, and a run of its point IBVS simulation.
 
 MVTB (``machinevision-toolbox-python``) pulls opencv-python and opencv-contrib-python, which clash with
 the project's opencv-python-headless, so it is not a dependency: this script runs in a separate
@@ -15,6 +16,11 @@ Conventions, read from MVTB's source (``machinevisiontoolbox/Camera.py``):
   used) and the plane ``(a, b, c, d)`` of ``a X + b Y + c Z + d = 0``; its rows are ``theta`` then
   ``rho``. The project's order is ``(rho, theta)``: the rows are swapped to compare.
 - Both take the camera twist ``(v_x, v_y, v_z, omega_x, omega_y, omega_z)`` in the camera frame.
+- ``IBVS.step`` computes ``v = -lambda pinv(J) e`` with ``e = uv - p*`` flattened point after point
+  (``(u_1, v_1, u_2, v_2, ...)``, the project's layout) and moves the camera by one first-order step of
+  unit time, ``pose = pose @ SE3.Delta(v)`` with ``SE3.Delta(v) = trnorm(I + [v]^)``; not the screw
+  motion ``exp([v]^)``, from which it differs by ``O(|v|^2)`` a step. A closed loop that is to repeat
+  MVTB's trajectory must take that same step.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from machinevisiontoolbox import CentralCamera
 
 SEED = 20261221
 OUT = Path(__file__).with_name("mvtb_interaction.json")
+OUT_IBVS = Path(__file__).with_name("mvtb_ibvs.json")
 
 
 def point_cases(rng, count: int = 12) -> list[dict]:
@@ -56,12 +63,31 @@ def line_cases(rng, count: int = 12) -> list[dict]:
     return cases
 
 
+def ibvs_run(steps: int = 40) -> dict:
+    """MVTB's IBVS on four points, the camera ``CentralCamera(f=1, rho=1, pp=(0, 0))``, exact depths."""
+    from machinevisiontoolbox import IBVS, mkgrid
+    from spatialmath import SE3
+
+    camera = CentralCamera(f=1.0, rho=1, pp=(0, 0))
+    P = mkgrid(2, 0.5, pose=SE3.Tz(3))
+    pose_0 = SE3.Trans(0.1, 0.05, -0.2) * SE3.Rz(0.3)
+    ibvs = IBVS(camera, P=P, pose_0=pose_0, pose_d=SE3.Trans(0, 0, 0.5), lmbda=0.1, eterm=0.0, graphics=False)
+    ibvs.run(steps)
+    return {"f": 1.0, "lambda": 0.1, "points_world": np.asarray(P).T.tolist(), "pose_0": pose_0.A.tolist(),
+            "p_star": np.asarray(ibvs.p_star).T.tolist(),
+            "uv": [np.asarray(h.p).T.tolist() for h in ibvs.history],
+            "velocity": [np.asarray(h.vel).tolist() for h in ibvs.history],
+            "pose": [h.pose.A.tolist() for h in ibvs.history]}
+
+
 def main() -> None:
     rng = np.random.default_rng(SEED)
     data = {"source": f"machinevision-toolbox-python {getattr(machinevisiontoolbox, '__version__', 'unknown')}",
             "seed": SEED, "points": point_cases(rng), "lines": line_cases(rng)}
     OUT.write_text(json.dumps(data, indent=1) + "\n")
     print(f"wrote {OUT}")
+    OUT_IBVS.write_text(json.dumps({"source": data["source"], **ibvs_run()}) + "\n")
+    print(f"wrote {OUT_IBVS}")
 
 
 if __name__ == "__main__":
