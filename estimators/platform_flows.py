@@ -29,7 +29,7 @@ from typing import Callable
 
 import numpy as np
 
-from estimators.base import DepthCrossingError, Estimator
+from estimators.base import DepthCrossingError, Estimator, EstimatorState, Measurement
 from robot import features as feature_kinds
 from robot import platforms as platform_kinds
 from robot.features import Feature, Lines, Points, interpretation_normal, line_of_normal
@@ -52,6 +52,8 @@ EULER = Tableau("euler", 1, ((0.0,),), (1.0,), (0.0,))
 RK4 = Tableau("rk4", 4, ((0.0, 0.0, 0.0, 0.0), (0.5, 0.0, 0.0, 0.0), (0.0, 0.5, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0)),
               (1 / 6, 1 / 3, 1 / 3, 1 / 6), (0.0, 0.5, 0.5, 1.0))
 TABLEAUS = {t.name: t for t in (EULER, RK4)}
+#: What :class:`PlatformEstimator` takes as ``method``: the tableaux, the scipy reference and the closed form.
+METHODS = (*TABLEAUS, "scipy", "exact")
 
 
 def state_derivative(platform: Platform, feature: Feature, psi, u, q_k, t, f: float = 1.0) -> np.ndarray:
@@ -97,6 +99,24 @@ def screw_flow(feature: Feature, psi, twist, dt, f: float = 1.0) -> np.ndarray:
         lines = line_of_normal(m, f, near=s[..., 1])
         return feature.join(lines, np.concatenate([n, d[..., None]], axis=-1))
     raise ValueError(f"no screw-motion flow for features {feature.name!r}; it has one for points and lines")
+
+
+def scipy_flow(platform: Platform, feature: Feature, psi, u, q_k, dt, f: float = 1.0, rtol: float = 1e-12,
+               atol: float = 1e-12) -> np.ndarray:
+    """``psi`` after ``dt`` by ``scipy.integrate.solve_ivp`` (DOP853) on :func:`state_derivative`, one call per
+    sample: the independent numerical reference for pairs without a closed form (an arm)."""
+    from scipy.integrate import solve_ivp
+
+    out = np.empty_like(psi)
+    for b in range(psi.shape[0]):
+        ub, qb = u[b : b + 1], q_k[b : b + 1]
+
+        def rhs(t, y):
+            return state_derivative(platform, feature, y[None], ub, qb, np.array([t]), f)[0]
+
+        sol = solve_ivp(rhs, (0.0, float(dt[b])), psi[b], method="DOP853", rtol=rtol, atol=atol)
+        out[b] = sol.y[:, -1] if sol.success else np.nan  # a failed solve (a depth through 0) is reported as such
+    return out
 
 
 def closed_form(platform: Platform, feature: Feature) -> Callable | None:
@@ -147,8 +167,10 @@ class PlatformEstimator:
     configuration ``q`` in place of ``(qdot, theta)``: ``psi`` ``(m,)`` or ``(B, m)`` in the layout of
     :mod:`robot.features.base`, ``u`` ``(k,)`` or ``(B, k)``, ``q`` ``(c,)`` or ``(B, c)`` (``None`` for a
     platform without configuration), ``dt`` > 0 scalar or ``(B,)``; ``propagate`` is pure. ``method`` is
-    ``"euler"``, ``"rk4"`` (``substeps`` steps per period) or ``"exact"`` (where :func:`closed_form` has
-    one). For ``cart-pan`` with points, ``propagate(psi, qdot, (theta,), dt)`` is eq. (5) as the
+    ``"euler"``, ``"rk4"`` (``substeps`` steps per period), ``"scipy"`` (adaptive DOP853 at 1e-12, the
+    reference where no closed form exists) or ``"exact"`` (where :func:`closed_form` has one). The
+    stateful layer (``reset``, ``predict``, ``update`` on :class:`estimators.EstimatorState`) is that of
+    :class:`estimators.Estimator`, with the depth-like state in place of ``z``. For ``cart-pan`` with points, ``propagate(psi, qdot, (theta,), dt)`` is eq. (5) as the
     built-in estimators compute it.
 
     How it plugs in: ``estimators.create(name, platform=..., features=...)`` builds this class for a
@@ -161,8 +183,8 @@ class PlatformEstimator:
                  f: float = 1.0):
         self.platform = platform_kinds.create(platform)
         self.features = feature_kinds.get(features)
-        if method not in (*TABLEAUS, "exact"):
-            raise ValueError(f"method must be one of {', '.join((*TABLEAUS, 'exact'))}, got method = {method!r}")
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got method = {method!r}")
         if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
             raise ValueError(f"substeps must be an integer >= 1, got substeps = {substeps!r}")
         if isinstance(f, bool) or not isinstance(f, (int, float, np.floating, np.integer)) or not np.isfinite(f) or f <= 0:
@@ -181,7 +203,8 @@ class PlatformEstimator:
         """:meth:`estimators.Estimator.properties` (its defaults where this class declares nothing), with ``platform``
         and ``features``."""
         exact = self.method == "exact"
-        return {**Estimator.properties(), "name": self.method, "order": None if exact else TABLEAUS[self.method].order,
+        order = TABLEAUS[self.method].order if self.method in TABLEAUS else None
+        return {**Estimator.properties(), "name": self.method, "order": order,
                 "exact": exact, "batched": True, "platform": self.platform.name, "features": self.features.name}
 
     def propagate(self, psi, u, q, dt) -> np.ndarray:
@@ -203,11 +226,42 @@ class PlatformEstimator:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             if self._exact is not None:
                 out = np.asarray(self._exact(psi2, u2, q2, dt2, self.f), dtype=float)
+            elif self.method == "scipy":
+                out = scipy_flow(self.platform, self.features, psi2, u2, q2, dt2, self.f)
             else:
                 out = runge_kutta_flow(self.platform, self.features, psi2, u2, q2, dt2, TABLEAUS[self.method],
                                        self.substeps, self.f)
         self._check_result(out)
         return out[0] if single else out
+
+    def reset(self, measurement: Measurement, depth=None) -> EstimatorState:
+        """State from a full measurement and the depth-like state (``depth`` overrides ``measurement.z``):
+        depths for points, the planes ``(a, b, c, d)`` one after the other for lines."""
+        depth = measurement.z if depth is None else depth
+        if depth is None:
+            raise ValueError(f"depth is required to reset an estimator of {self.features.name}: the camera does not "
+                             f"measure {', '.join(self.features.depth_names)}")
+        psi = np.concatenate([np.asarray(measurement.s, dtype=float).ravel(), np.asarray(depth, dtype=float).ravel()])
+        self.features.check_depth(self.features.split(psi)[1])
+        return EstimatorState(psi=psi)
+
+    def predict(self, state: EstimatorState, u, q, dt) -> EstimatorState:
+        """State at ``t_k + dt`` (the image is lost): propagation of the mean."""
+        return state.replace(psi=self.propagate(state.psi, u, q, dt))
+
+    def update(self, state: EstimatorState, measurement: Measurement) -> EstimatorState:
+        """Visible features take the measured ``s`` (and depth-like state, if given), as the paper does while
+        the image is available."""
+        s, depth = self.features.split(state.psi)
+        n = s.shape[0]
+        visible = np.ones(n, dtype=bool) if measurement.visible is None else np.asarray(measurement.visible, dtype=bool)
+        if visible.shape != (n,):
+            raise ValueError(f"visible must have shape ({n},), got shape {visible.shape}")
+        s, depth = s.copy(), depth.copy()
+        s[visible] = np.asarray(measurement.s, dtype=float).reshape(s.shape)[visible]
+        if measurement.z is not None:
+            depth[visible] = np.asarray(measurement.z, dtype=float).reshape(depth.shape)[visible]
+        return state.replace(psi=self.features.join(s, depth))
 
     def _check_result(self, out: np.ndarray) -> None:
         n = self.features.count(out)

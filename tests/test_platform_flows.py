@@ -190,6 +190,38 @@ def test_cart_pan_lines_has_no_closed_form_and_rk4_converges():
     assert np.abs(fine - coarse).max() < 1e-8
 
 
+@pytest.mark.parametrize("feature", ["points", "lines"])
+def test_scipy_reference_agrees_with_the_closed_forms(rng, feature):
+    # DOP853 at rtol = atol = 1e-12 over one period: within 1e-10 of the exact maps
+    psi = (np.concatenate([rng.uniform(-0.3, 0.3, 6), rng.uniform(2.0, 3.0, 3)]) if feature == "points"
+           else np.array([0.2, 0.4, 0.1, -0.2, 1.0, -2.5]))
+    twist = np.array(TWISTS["random"])
+    exact = PlatformEstimator("free-camera", feature, method="exact").propagate(psi, twist, None, 0.4)
+    reference = PlatformEstimator("free-camera", feature, method="scipy").propagate(psi, twist, None, 0.4)
+    np.testing.assert_allclose(reference, exact, atol=1e-10)
+    if feature == "points":
+        u, q = np.array([0.3, 0.5, -0.8]), np.array([0.2])
+        np.testing.assert_allclose(PlatformEstimator("cart-pan", method="scipy").propagate(psi, u, q, 0.4),
+                                   PlatformEstimator("cart-pan", method="exact").propagate(psi, u, q, 0.4), atol=1e-10)
+    assert PlatformEstimator(method="scipy").properties()["order"] is None
+
+
+def test_the_stateful_layer_for_lines():
+    est = PlatformEstimator("free-camera", "lines", method="exact")
+    s, planes = np.array([0.2, 0.4, 0.1, -0.2]), np.array([0.0, 0.0, 1.0, -2.0, 0.3, 1.0, 0.2, -1.5])
+    state = est.reset(estimators.Measurement(s=s), depth=planes)
+    np.testing.assert_array_equal(state.psi, np.concatenate([s, planes]))
+    moved = est.predict(state, np.array(TWISTS["random"]), None, 0.1)
+    np.testing.assert_array_equal(moved.psi, est.propagate(state.psi, np.array(TWISTS["random"]), None, 0.1))
+    seen = est.update(moved, estimators.Measurement(s=np.array([9.0, 9.0, 8.0, 8.0]), visible=np.array([False, True])))
+    np.testing.assert_array_equal(seen.psi[:4], np.r_[moved.psi[:2], 8.0, 8.0])
+    np.testing.assert_array_equal(seen.psi[4:], moved.psi[4:])
+    with pytest.raises(ValueError, match="depth is required to reset an estimator of lines: the camera does not measure a, b"):
+        est.reset(estimators.Measurement(s=s))
+    with pytest.raises(ValueError, match="plane offset d must be nonzero"):
+        est.reset(estimators.Measurement(s=s), depth=np.zeros(8))
+
+
 def test_batch_equals_rows_and_the_properties(rng):
     est = PlatformEstimator("free-camera", "lines", method="rk4", substeps=3)
     psi = np.tile([0.2, 0.4, 0.1, -0.2, 1.0, -2.5], (4, 1)) + rng.uniform(-0.05, 0.05, (4, 6))
@@ -213,7 +245,7 @@ def test_bad_input_names_the_parameter():
         est.propagate(np.array([0.1, 0.2, -2.0]), np.zeros(6), None, 0.1)
     with pytest.raises(ValueError, match=r"q must have shape \(1,\)"):
         PlatformEstimator("cart-pan").propagate(psi, np.zeros(3), None, 0.1)
-    with pytest.raises(ValueError, match="method must be one of euler, rk4, exact"):
+    with pytest.raises(ValueError, match="method must be one of euler, rk4, scipy, exact"):
         PlatformEstimator(method="rk45")
     with pytest.raises(ValueError, match="substeps must be an integer >= 1"):
         PlatformEstimator(substeps=0)
@@ -233,5 +265,6 @@ def test_arm_flows_converge(rng):
     q, u = arm.robot.qr, rng.uniform(-0.3, 0.3, 7)
     steps = [1, 2, 4]
     ref = PlatformEstimator(arm, substeps=32).propagate(psi, u, q, 0.2)
+    np.testing.assert_allclose(PlatformEstimator(arm, method="scipy").propagate(psi, u, q, 0.2), ref, atol=1e-10)
     errors = _errors(lambda k: PlatformEstimator(arm, substeps=k), ref, psi, u, q, 0.2, steps)
     assert errors[0] / errors[1] > 12 and errors[1] / errors[2] > 12, errors  # order 4: 16 per halving
