@@ -100,6 +100,13 @@ def test_bad_inputs_name_the_parameter():
         platforms.FreeCamera(max_linear=0.0)
 
 
+def test_describe_reads_the_class_without_building_it():
+    # the arm's class data are read without the Robotics Toolbox
+    arm = platforms.describe("panda")
+    assert arm["name"] == "panda" and len(arm["inputs"]) == 7 and arm["configuration"][0] == "q_1 [rad]"
+    assert platforms.describe("cart-pan")["configuration"] == ["theta [rad]"]
+
+
 def test_registry_names_errors_and_runtime_registration():
     with pytest.raises(ValueError, match="unknown platform 'boat'; valid names: cart-fixed, cart-pan"):
         platforms.get("boat")

@@ -12,7 +12,9 @@ from robot.platforms.arm import Arm
 from robot.platforms.base import InputLimits, Platform
 from robot.platforms.cart import CartFixed, CartPan, planar_twist
 from robot.platforms.free_camera import FreeCamera
-from robot.platforms.registry import DEFAULT, ENTRY_POINT_GROUP, PlatformPluginWarning, create, get, names, register, unregister
+from robot.platforms.registry import (
+    DEFAULT, ENTRY_POINT_GROUP, PlatformPluginWarning, create, describe, get, names, register, unregister,
+)
 
 __all__ = [
     "Arm",
@@ -25,6 +27,7 @@ __all__ = [
     "Platform",
     "PlatformPluginWarning",
     "create",
+    "describe",
     "get",
     "names",
     "planar_twist",

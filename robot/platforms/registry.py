@@ -99,6 +99,15 @@ def get(name: str) -> Callable[..., Any]:
     raise ValueError(f"unknown platform {name!r}; valid names: {', '.join(names())}")
 
 
+def describe(name: str) -> dict[str, object]:
+    """``name``, ``inputs`` and ``configuration`` of a registered platform, read from its class without building
+    it (``visloss platforms`` lists the arm where the Robotics Toolbox is not installed); a plain function
+    registered as a factory is described by building it with no options."""
+    factory = get(name)
+    source = factory if isinstance(factory, type) else factory()
+    return {"name": name, "inputs": list(source.inputs), "configuration": list(source.configuration)}
+
+
 def create(name_or_platform=DEFAULT, **options):
     """A platform by registered name (with keyword options such as ``geometry``), or a platform instance as is."""
     if isinstance(name_or_platform, str):
