@@ -119,22 +119,35 @@ def scipy_flow(platform: Platform, feature: Feature, psi, u, q_k, dt, f: float =
     return out
 
 
-def closed_form(platform: Platform, feature: Feature) -> Callable | None:
-    """The exact one-period map ``(psi, u, q, dt) -> psi`` of the pair, or ``None`` where none is known."""
-    if isinstance(platform, CartPan) and isinstance(feature, Points):
+def closed_form_kind(platform, feature) -> str | None:
+    """Which closed form the pair has: ``"eq6"`` (the cart with a pan camera and points), ``"screw"`` (a
+    platform whose twist needs no configuration, with points or lines) or ``None``. ``platform`` may be a
+    platform or its class (so that an arm's pair is answered without building the arm)."""
+    kind = platform if isinstance(platform, type) else type(platform)
+    feature = feature if isinstance(feature, type) else type(feature)
+    if issubclass(kind, CartPan) and issubclass(feature, Points):
+        return "eq6"
+    if not kind.configuration and issubclass(feature, (Points, Lines)):
+        return "screw"
+    return None
+
+
+def closed_form(platform: Platform, feature: Feature, f: float = 1.0) -> Callable | None:
+    """The exact one-period map ``(psi, u, q, dt) -> psi`` of the pair (batched, checked arrays), or ``None``."""
+    kind = closed_form_kind(platform, feature)
+    if kind == "eq6":
         from estimators.exact import ExactEstimator
 
-        exact = ExactEstimator(platform.geometry)
+        exact = ExactEstimator(platform.geometry, f=f)
 
-        def cart_flow(psi, u, q, dt, f=1.0):
+        def cart_flow(psi, u, q, dt):
             """Eq. (6) through :class:`estimators.exact.ExactEstimator`."""
-            return exact.propagate(psi, u, q[:, 0], dt) if f == exact.f else ExactEstimator(
-                platform.geometry, f=f).propagate(psi, u, q[:, 0], dt)
+            return exact.propagate(psi, u, q[:, 0], dt)
 
         return cart_flow
-    if not platform.configuration and isinstance(feature, (Points, Lines)):
+    if kind == "screw":
 
-        def constant_twist_flow(psi, u, q, dt, f=1.0):
+        def constant_twist_flow(psi, u, q, dt):
             """The screw motion at the platform's constant twist."""
             return screw_flow(feature, psi, platform.camera_twist(u, q), dt, f)
 
@@ -143,8 +156,12 @@ def closed_form(platform: Platform, feature: Feature) -> Callable | None:
 
 
 def has_closed_form(platform, features) -> bool:
-    """Whether :func:`closed_form` knows an exact map for the pair (names or instances)."""
-    return closed_form(platform_kinds.create(platform), feature_kinds.get(features)) is not None
+    """Whether the pair (names, classes or instances) has a closed form; a name is answered from its class."""
+    if isinstance(platform, str):
+        platform = platform_kinds.get(platform)
+    if not isinstance(platform, type) and callable(platform) and not hasattr(platform, "camera_twist"):
+        platform = platform()  # a plain factory function: build it to learn its class
+    return closed_form_kind(platform, feature_kinds.get(features)) is not None
 
 
 def _as_rows(name: str, value, size: int, B: int) -> np.ndarray:
@@ -190,7 +207,7 @@ class PlatformEstimator:
         if isinstance(f, bool) or not isinstance(f, (int, float, np.floating, np.integer)) or not np.isfinite(f) or f <= 0:
             raise ValueError(f"f must be a finite number > 0, got f = {f!r}")
         self.method, self.substeps, self.f = method, int(substeps), float(f)
-        self._exact = closed_form(self.platform, self.features) if method == "exact" else None
+        self._exact = closed_form(self.platform, self.features, self.f) if method == "exact" else None
         if method == "exact" and self._exact is None:
             raise ValueError(f"method 'exact': no closed form is known for platform {self.platform.name!r} with "
                              f"features {self.features.name!r}; use method 'rk4' with substeps")
@@ -225,7 +242,7 @@ class PlatformEstimator:
             raise ValueError(f"dt must be finite and > 0, a scalar or of shape ({B},), got dt = {dt!r}")
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             if self._exact is not None:
-                out = np.asarray(self._exact(psi2, u2, q2, dt2, self.f), dtype=float)
+                out = np.asarray(self._exact(psi2, u2, q2, dt2), dtype=float)
             elif self.method == "scipy":
                 out = scipy_flow(self.platform, self.features, psi2, u2, q2, dt2, self.f)
             else:

@@ -182,6 +182,7 @@ def test_cart_fixed_screw_motion_equals_eq_6_with_varpi_zero(rng):
 def test_cart_pan_lines_has_no_closed_form_and_rk4_converges():
     assert has_closed_form("cart-pan", "points") and not has_closed_form("cart-pan", "lines")
     assert has_closed_form("cart-fixed", "lines") and has_closed_form("free-camera", "points")
+    assert not has_closed_form("panda", "points")  # answered from the class: no Robotics Toolbox needed
     with pytest.raises(ValueError, match="no closed form is known for platform 'cart-pan' with features 'lines'"):
         PlatformEstimator("cart-pan", "lines", method="exact")
     psi, u, q = np.array([0.2, 0.4, 0.1, -0.2, 1.0, -2.5]), np.array([0.3, 0.5, -0.8]), np.array([0.2])
