@@ -15,7 +15,7 @@ from robot.features import Points
 from robot.geometry import RobotGeometry
 from robot.platforms import registry
 from robot.platforms.arm import hand_eye_adjoint
-from robot.platforms.rigid_motion import point_motion
+from robot.platforms.rigid_motion import point_motion, pose_step
 
 GEOMETRY = RobotGeometry(Dx=0.12, Cx=0.04, Cy=-0.03)
 
@@ -156,14 +156,6 @@ def test_entry_points_are_read_lazily_and_a_broken_one_warns(monkeypatch):
         assert "broken" not in platforms.names()
 
 
-def _frame_after(T, twist, t):
-    """Pose of a frame moving with the constant body twist, from the screw motion of its fixed points."""
-    R, p = point_motion(twist, t)  # camera coordinates P(t) = R P + p, so the frame moved by (R^T, -R^T p)
-    step = np.eye(4)
-    step[:3, :3], step[:3, 3] = R.T, -R.T @ p
-    return T @ step
-
-
 def test_hand_eye_adjoint_carries_the_flange_twist_to_the_camera(rng):
     # the camera frame c = e T_ec rides on e: its twist, by differentiating its pose, is Ad(T_ec^-1) nu_e
     a = rng.normal(size=3)
@@ -174,12 +166,21 @@ def test_hand_eye_adjoint_carries_the_flange_twist_to_the_camera(rng):
     T_ec[:3, 3] = (0.05, -0.02, 0.1)
     nu_e = rng.normal(size=6)
     h = 1e-6
-    Tc = [np.linalg.inv(T_ec) @ _frame_after(np.eye(4), nu_e, t) @ T_ec for t in (-h, h)]
+    Tc = [np.linalg.inv(T_ec) @ pose_step(nu_e, t) @ T_ec for t in (-h, h)]
     dT = (Tc[1] - Tc[0]) / (2 * h)  # at t = 0 the camera frame is the identity here
     nu_c = np.concatenate([dT[:3, 3], [dT[2, 1], dT[0, 2], dT[1, 0]]])
     np.testing.assert_allclose(hand_eye_adjoint(T_ec) @ nu_e, nu_c, atol=1e-8)  # central difference: O(h^2)
     with pytest.raises(ValueError, match="hand_eye must be a 4x4"):
         hand_eye_adjoint(np.eye(3))
+
+
+def test_pose_step_moves_the_camera_as_the_points_move_back(rng):
+    # a fixed point's camera coordinates after the step are inv(step) applied to them: point_motion's map
+    twist, P = rng.normal(size=6), rng.normal(size=3)
+    R, p = point_motion(twist, 0.7)
+    step = pose_step(twist, 0.7)
+    np.testing.assert_allclose((np.linalg.inv(step) @ np.append(P, 1.0))[:3], R @ P + p, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(pose_step(twist, 0.3) @ pose_step(twist, 0.4), step, rtol=1e-14, atol=1e-15)
 
 
 def test_arm_twist_is_the_toolbox_jacobian(rng):
@@ -214,3 +215,18 @@ def test_the_docs_example_platform_works(monkeypatch):
     finally:
         if "drone" in platforms.names():
             platforms.unregister("drone")
+
+
+def test_arm_twist_is_the_derivative_of_the_camera_pose(rng):
+    # independent of jacobe's frame convention: the body twist T^-1 dT/dt of fkine(q + u t) T_ec, by central
+    # differences (h = 1e-6: O(h^2) truncation, 1e-8 tolerance)
+    pytest.importorskip("roboticstoolbox")
+    c, s = np.cos(0.4), np.sin(0.4)
+    hand_eye = np.array([[c, -s, 0, 0.02], [s, c, 0, -0.01], [0, 0, 1, 0.05], [0, 0, 0, 1]])
+    arm = platforms.Arm(hand_eye=hand_eye)
+    q, u, h = arm.robot.qr + rng.uniform(-0.2, 0.2, 7), rng.uniform(-0.5, 0.5, 7), 1e-6
+    T = arm.camera_pose(q)
+    dT = (arm.camera_pose(q + h * u) - arm.camera_pose(q - h * u)) / (2 * h)
+    body = np.linalg.inv(T) @ dT
+    nu = np.r_[body[:3, 3], body[2, 1], body[0, 2], body[1, 0]]
+    np.testing.assert_allclose(arm.camera_twist(u, q), nu, atol=1e-8)

@@ -57,6 +57,7 @@ class Arm(Platform):
     hand_eye: Any = None
     _robot: Any = field(init=False, repr=False, compare=False)
     _adjoint: np.ndarray = field(init=False, repr=False, compare=False)
+    _hand_eye: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         models = _toolbox().models
@@ -67,7 +68,9 @@ class Arm(Platform):
             raise ValueError(f"model {self.model!r} has {robot.n} joints; platform {self.name!r} declares "
                              f"{len(self.inputs)}: subclass Arm with inputs and configuration of that size")
         object.__setattr__(self, "_robot", robot)
-        object.__setattr__(self, "_adjoint", hand_eye_adjoint(np.eye(4) if self.hand_eye is None else self.hand_eye))
+        hand_eye = np.eye(4) if self.hand_eye is None else np.asarray(self.hand_eye, dtype=float)
+        object.__setattr__(self, "_adjoint", hand_eye_adjoint(hand_eye))
+        object.__setattr__(self, "_hand_eye", hand_eye)
 
     @property
     def robot(self):
@@ -84,6 +87,13 @@ class Arm(Platform):
         flat = q.reshape(-1, q.shape[-1])
         J = np.stack([self._adjoint @ self._robot.jacobe(row) for row in flat])
         return J.reshape(q.shape[:-1] + J.shape[-2:])
+
+    def camera_pose(self, q) -> np.ndarray:
+        """The camera's pose in the robot's base frame, ``fkine(q) T_ec``: ``q.shape[:-1] + (4, 4)``."""
+        q = require_finite("q", q)
+        flat = q.reshape(-1, q.shape[-1])
+        T = np.stack([np.asarray(self._robot.fkine(row).A) @ self._hand_eye for row in flat])
+        return T.reshape(q.shape[:-1] + (4, 4))
 
     def _camera_twist(self, u, q):
         u, q = np.broadcast_arrays(u, q)

@@ -77,3 +77,15 @@ def plane_motion(normal, offset, twist, t) -> tuple[np.ndarray, np.ndarray]:
     R, p = point_motion(twist, t)
     n = np.einsum("...ij,...j->...i", R, np.asarray(normal, dtype=float))
     return n, np.asarray(offset, dtype=float) - np.sum(n * p, axis=-1)
+
+
+def pose_step(twist, t) -> np.ndarray:
+    """The camera's own motion over ``t`` at the constant twist, ``exp(t nu^)`` as a homogeneous ``(..., 4, 4)``:
+    its pose goes from ``T`` to ``T @ pose_step(twist, t)`` (the inverse of :func:`point_motion`'s map)."""
+    R, p = point_motion(twist, t)
+    step = np.zeros(R.shape[:-2] + (4, 4))
+    Rt = np.swapaxes(R, -1, -2)
+    step[..., :3, :3] = Rt
+    step[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, p)
+    step[..., 3, 3] = 1.0
+    return step
