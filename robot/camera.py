@@ -88,3 +88,12 @@ class PinholeCamera:
     def contains(self, col, row) -> np.ndarray:
         """Is pixel ``(col, row)`` on the sensor (borders included)? A nan is not."""
         return (col >= 0) & (col <= self.width) & (row >= 0) & (row <= self.height)
+
+    def column_slope(self, col):
+        """``y_C / z_C`` of the rays through pixel column ``col`` (the inverse of the column of :meth:`to_pixels`
+        for a ray, in units of the focal length in pixels)."""
+        return (0.5 * self.width - col) / self.focal_px
+
+    def row_slope(self, row):
+        """``x_C / z_C`` of the rays through pixel row ``row`` (``x_C`` points down)."""
+        return (row - 0.5 * self.height) / self.focal_px

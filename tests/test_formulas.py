@@ -180,3 +180,11 @@ def test_jax_sinc_is_within_two_ulps_of_the_shared_formula():
     with jax.enable_x64(True):
         got = np.asarray(exact_jax._sinc(u))
     assert _within_two_ulps(got, exact.sinc_array(u))
+
+
+def test_ray_slopes_invert_the_pixels_of_a_ray():
+    camera = PinholeCamera(f=0.5)
+    cam = np.array([[0.2, -0.3, 2.0], [-0.1, 0.4, 3.0]])
+    col, row = camera.pixel_coordinates(image_features(cam, camera.f))
+    np.testing.assert_allclose(camera.column_slope(col), cam[:, 1] / cam[:, 2], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(camera.row_slope(row), cam[:, 0] / cam[:, 2], rtol=0, atol=1e-15)

@@ -174,7 +174,7 @@ def scene_columns(world: World, layout: LandmarkLayout, frame, camera_height: fl
     """Depth and covered rows of every object in every column (see the module docstring)."""
     centre, z_c, y_c = frame
     W, H, F = camera.width, camera.height, camera.focal_px
-    yn = (0.5 * W - (np.arange(W) + 0.5)) / F  # y/z of each column's centre
+    yn = camera.column_slope(np.arange(W) + 0.5)  # y/z of each column's centre
     h = z_c[:, None] + yn[None, :] * y_c[:, None]  # (2, W): horizontal ray direction per unit depth
     c = centre[:2]
     a, b, lo, hi = layout.target_segment(margin)
@@ -321,7 +321,7 @@ def marker_coverage(landmark: Landmark, frame, camera_height: float, camera: Pin
     e_u = (tr[:2] - tl[:2]) / size  # along the top edge, left to right as seen facing the marker
     nrm = np.array([-e_u[1], e_u[0]])
     x = cols[:, None] + (np.arange(supersample) + 0.5)[None, :] / supersample  # (w, S) sub-column centres
-    h = z_c[None, None, :] + ((0.5 * camera.width - x) / camera.focal_px)[..., None] * y_c[None, None, :]
+    h = z_c[None, None, :] + camera.column_slope(x)[..., None] * y_c[None, None, :]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = ((tl[:2] - centre[:2]) @ nrm) / (h @ nrm)  # (w, S) depth of the plane along each sub-column's ray
         u = (centre[:2] + t[..., None] * h - tl[:2]) @ e_u * (N / size)
@@ -330,7 +330,7 @@ def marker_coverage(landmark: Landmark, frame, camera_height: float, camera: Pin
     cj = np.where(ok, cj, 0).astype(np.intp)
     t = np.where(ok, t, 1.0)
     edges = np.arange(rows[0], rows[-1] + 2, dtype=float)  # the pixels' row edges
-    down = np.clip((tl[2] - camera_height + ((edges - 0.5 * camera.height) / camera.focal_px)[:, None, None] * t)
+    down = np.clip((tl[2] - camera_height + camera.row_slope(edges)[:, None, None] * t)
                    * (N / size), 0.0, N)  # (h + 1, w, S) cells below the top edge
     ci = np.minimum(down.astype(np.intp), N - 1)
     run = cum[ci, cj[None]] + (down - ci) * black[ci, cj[None]]  # black length from the top edge down to each edge
