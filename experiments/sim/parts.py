@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import typing
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -88,20 +89,26 @@ class Declaration:
     """A field's unit, range and meaning as the reference prints them, and its check of a read value.
 
     ``check(key, value, fields)`` raises :class:`ScenarioError` naming ``key``; ``fields`` holds the fields
-    read before this one, in declaration order. ``kind`` is the TOML type the reader coerces to."""
+    read before this one, in declaration order. The TOML type is the field's annotation (:func:`toml_type`)."""
 
     unit: str
     range: str
     doc: str
-    kind: type = float
     check: Callable[[str, Any, dict], Any] | None = None
 
 
-def declared(default=dataclasses.MISSING, *, unit: str = "", range: str = "", doc: str, kind: type = float,
+def declared(default=dataclasses.MISSING, *, unit: str = "", range: str = "", doc: str,
              check: Callable[[str, Any, dict], Any] | None = None):
     """A dataclass field with its :class:`Declaration` (a top-level field of the scenario file)."""
-    meta = {DECLARATION: Declaration(unit, range, doc, kind, check)}
-    return field(default=default, metadata=meta)
+    return field(default=default, metadata={DECLARATION: Declaration(unit, range, doc, check)})
+
+
+def toml_type(part: type, f: dataclasses.Field) -> type:
+    """The TOML type of a declared field, from its annotation: ``float | None`` is a float, a mode a string."""
+    hint = typing.get_type_hints(part)[f.name]
+    given = [a for a in typing.get_args(hint) if a is not type(None)]
+    hint = given[0] if given else hint
+    return str if isinstance(hint, type) and issubclass(hint, enum.StrEnum) else hint
 
 
 def declaration(f: dataclasses.Field) -> Declaration | None:
@@ -169,9 +176,9 @@ def _stop(key, value, fields):
 class Run:
     """How the run is simulated and judged: the scenario file's top-level run settings."""
 
-    name: str = declared(range="no '/', '\\', '.' or '..'", kind=str, check=_name,
+    name: str = declared(range="no '/', '\\', '.' or '..'", check=_name,
                          doc="the scenario's name (in results' folder names and tables)")
-    seed: int = declared(0, range=">= 0", kind=int, check=at_least(0),
+    seed: int = declared(0, range=">= 0", check=at_least(0),
                          doc="seed of every random draw of a run (noise, jitter)")
     sample_period: float = declared(unit="s", range="> 0", check=above(0, "s"),
                                     doc="the control period T_s (the paper's 50 ms)")
@@ -179,12 +186,12 @@ class Run:
         0.0, unit="s", range="[0, sample_period / 3)", check=_jitter,
         doc="standard deviation of the actual period around the nominal one (a normal draw, clipped to "
             "[0.1, 1.9] x sample_period)")
-    max_steps: int = declared(unit="steps", range=">= 1", kind=int, check=at_least(1),
+    max_steps: int = declared(unit="steps", range=">= 1", check=at_least(1),
                               doc="the run stops after this many periods")
     success_threshold_px: float = declared(1.0, unit="px", range="> 0", check=above(0, "px"),
                                            doc="the task succeeds if the true features end this close to s*")
     measurement: MeasurementMode = declared(
-        MeasurementMode.GEOMETRIC, range=", ".join(MEASUREMENTS), kind=str, check=one_of(MeasurementMode),
+        MeasurementMode.GEOMETRIC, range=", ".join(MEASUREMENTS), check=one_of(MeasurementMode),
         doc="exact projections (with noise), or rendered frames through the pipeline of Fig. 5")
 
     def __post_init__(self) -> None:
@@ -196,7 +203,7 @@ class Controller:
     """What the controller is given: gains and envelopes (``[control]``), its depths and its stop rule."""
 
     control: ControlParams = field(default_factory=ControlParams)
-    depth: DepthMode = declared(DepthMode.ORACLE, range=", ".join(DEPTH_SOURCES), kind=str, check=one_of(DepthMode),
+    depth: DepthMode = declared(DepthMode.ORACLE, range=", ".join(DEPTH_SOURCES), check=one_of(DepthMode),
                                 doc="where the estimator's depths come from while the landmark is seen")
     depth_guess: float | None = declared(None, unit="m", range="> 0", check=_depth_guess,
                                          doc="the guessed landmark depth, required by depth = fixed and ekf")
@@ -227,7 +234,7 @@ class Calibration:
 class HandOcclusion:
     """The landmark is hidden from ``delay_steps`` after the avoidance phase ends to the end of the run."""
 
-    delay_steps: int = declared(0, unit="steps", range=">= 0", kind=int,
+    delay_steps: int = declared(0, unit="steps", range=">= 0",
                                 doc="the landmark is hidden from this many steps after the switch back from the "
                                     "avoidance (mu_coll < 0.5) to the end (Fig. 6)")
 

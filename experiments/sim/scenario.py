@@ -52,7 +52,7 @@ from robot.landmark import camera_coordinates, image_features, project
 from experiments.sim import scenario_tables as tables
 from experiments.sim.parts import (  # noqa: F401  (the modes and the parts: this module's public names too)
     DEPTH_SOURCES, MEASUREMENTS, Calibration, Controller, DepthMode, HandOcclusion, MeasurementMode, Robot, Run, Scene,
-    declaration, read_top_level, top_level,
+    declaration, read_top_level, toml_type, top_level,
 )
 from experiments.sim.scenario_tables import ScenarioWarning  # noqa: F401  (this module's warning)
 from experiments.sim.toml_values import ScenarioError, coerce as _coerce  # noqa: F401  (this module's error)
@@ -150,11 +150,11 @@ def _top_fields(data: dict) -> dict:
         if key not in declared and key not in TABLES:
             raise ScenarioError(f"unknown scenario field {key!r}; valid: {', '.join(list(declared) + list(TABLES))}")
     top: dict = {}
-    for key, (_part, f) in declared.items():
+    for key, (part, f) in declared.items():
         if key in data:
-            value = _coerce(key, data[key], declaration(f).kind)
+            value = _coerce(key, data[key], toml_type(part, f))
         elif f.default is dataclasses.MISSING:
-            raise ScenarioError(f"scenario field {key!r} is missing (expected {declaration(f).kind.__name__})")
+            raise ScenarioError(f"scenario field {key!r} is missing (expected {toml_type(part, f).__name__})")
         else:
             value = f.default
         top[key] = read_top_level(key, value, top)

@@ -79,7 +79,7 @@ def camera_table(data: dict, max_steps: int) -> CameraSensor:
     for key in cam:
         if key not in valid:
             raise ScenarioError(f"[camera] has no field {key!r}; valid fields: {', '.join(valid)}")
-    noise = _coerce("camera.feature_noise_px", cam.pop("feature_noise_px", 0.0), float)
+    noise = _coerce("camera.feature_noise_px", cam.pop("feature_noise_px", CameraSensor().feature_noise_px), float)
     if not noise >= 0:
         raise ScenarioError(f"camera.feature_noise_px must be >= 0 pixels, got {number(noise)}")
     _finite("camera.feature_noise_px", noise)

@@ -18,11 +18,12 @@ from dataclasses import dataclass
 from control.controller import ControlParams
 from experiments.sim import parts, scenario as scenarios
 from robot.camera import PinholeCamera
+from robot.fiducial import Marker
 from robot.geometry import RobotGeometry
 from robot.sim.encoders import EncoderModel
 from robot.sim.platform import PlatformLimits
 from robot.sim.sonar import SonarRing
-from robot.sim.vision import ImageFailure
+from robot.sim.vision import CameraSensor, ImageFailure
 from robot.sim.world import CircularObstacle, Wall
 
 REQUIRED = "required"
@@ -135,7 +136,7 @@ DOCS: dict[tuple[str, str], tuple[str, str, str]] = {
 
 #: fields the reader does not take from a dataclass: (table, name, type, default)
 _OTHERS = [
-    ("camera", "feature_noise_px", "float", 0.0),
+    ("camera", "feature_noise_px", "float", CameraSensor().feature_noise_px),
     ("sonar", "beam_half_angle_deg", "float", math.degrees(SonarRing().beam_half_angle)),
     # the envelopes, given by threes (all three or none)
     *[("control", k, "float", getattr(getattr(ControlParams(), env), part))
@@ -145,8 +146,8 @@ _OTHERS = [
     *[("landmark", k, t, REQUIRED + " (or points)") for k, t in (("center", "[x, y, z]"), ("width", "float"),
                                                                   ("height", "float"), ("rows", "int"), ("cols", "int"),
                                                                   ("normal_angle", "float"))],
-    ("landmark", "marker.dictionary", "string", "DICT_4X4_50 (in [landmark.marker])"),
-    ("landmark", "marker.id", "int", "0 (in [landmark.marker])"),
+    ("landmark", "marker.dictionary", "string", f"{Marker().dictionary} (in [landmark.marker])"),
+    ("landmark", "marker.id", "int", f"{Marker().id} (in [landmark.marker])"),
     *[(t, k, ty, REQUIRED) for t in ("start", "goal") for k, ty in (("pose", "[x, y, heading]"), ("pan", "float"))],
 ]
 #: dataclass fields the file names otherwise (or not at all)
@@ -170,8 +171,8 @@ def _value(v) -> str:
 
 
 def _top() -> list[tuple[str, str, str, str]]:
-    return [("", k, _TYPES[parts.declaration(f).kind.__name__], _value(f.default))
-            for k, (_part, f) in parts.top_level().items()]
+    return [("", k, _TYPES[parts.toml_type(part, f).__name__], _value(f.default))
+            for k, (part, f) in parts.top_level().items()]
 
 
 def _documented(table: str, name: str) -> tuple[str, str, str]:
