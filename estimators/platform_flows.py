@@ -11,15 +11,24 @@ eq. (4)-(5) itself. Explicit Runge-Kutta schemes integrate it for every (platfor
 
 Closed forms
 ------------
-- ``cart-pan`` with ``points``: eq. (6) (:mod:`estimators.exact`).
-- Any platform whose twist does not depend on its configuration (``free-camera``, ``cart-fixed``)
-  with ``points`` or ``lines``: the twist is constant over the period, so the camera's motion is a
-  screw motion, the SE(3) exponential (:mod:`robot.platforms.rigid_motion`). Points move as
-  ``P -> R P - J v``; a line's plane moves rigidly, and the new image line is the trace of the moved
-  3-D line: its interpretation plane is the combination of the moved interpretation plane and the
-  moved plane that passes through the camera centre.
-- An arm (and any platform whose twist changes with ``q`` within a period, ``cart-pan`` with lines):
-  none in general; a Runge-Kutta scheme with sub-steps is the reference.
+The scene is static, so the features at the end of the period depend only on the camera's
+displacement over it, ``P -> R P + p`` for a fixed point's camera coordinates, not on the path. A
+platform that gives that displacement exactly (:meth:`robot.platforms.Platform.camera_motion`) has an
+exact flow for points and lines (:func:`rigid_flow`): points move as ``P -> R P + p``; a line's plane
+moves rigidly, and the new image line is the trace of the moved 3-D line, whose interpretation plane is
+the combination of the moved interpretation plane and the moved plane that passes through the camera
+centre.
+
+- ``cart-pan`` with ``points``: eq. (6) (:mod:`estimators.exact`), the paper's; with ``lines``: the
+  unicycle arc and the pan rotation (:func:`robot.platforms.cart.cart_camera_motion`).
+- ``free-camera`` and ``cart-fixed``: the twist is constant over the period, so the camera makes a screw
+  motion, the SE(3) exponential (:mod:`robot.platforms.rigid_motion`); ``cart-fixed`` also by its arc.
+- An arm: its twist changes with ``q`` within the period, but the joints end it exactly at
+  ``q + qdot dt``, so forward kinematics gives the displacement exactly.
+- A platform that gives only its twist (a plugin without ``_camera_motion``), or another feature: no
+  closed form; a Runge-Kutta scheme with sub-steps, or ``scipy``, is the reference.
+
+The closed forms check the depths at the end of the period only (eq. (6)'s estimator checks within it).
 """
 
 from __future__ import annotations
@@ -34,7 +43,7 @@ from robot import features as feature_kinds
 from robot import platforms as platform_kinds
 from robot.features import Feature, Lines, Points, interpretation_normal, line_of_normal
 from robot.platforms import CartPan, Platform
-from robot.platforms.rigid_motion import plane_motion, point_motion
+from robot.platforms.rigid_motion import point_motion, transform_plane
 
 
 @dataclass(frozen=True)
@@ -82,23 +91,29 @@ def runge_kutta_flow(platform: Platform, feature: Feature, psi, u, q_k, dt, tabl
     return psi
 
 
-def screw_flow(feature: Feature, psi, twist, dt, f: float = 1.0) -> np.ndarray:
-    """Exact ``psi`` after ``dt`` (``(B,)``) at the constant camera twist ``(B, 6)``: the SE(3) exponential
-    (module docstring) applied to points or to lines and their planes."""
+def rigid_flow(feature: Feature, psi, R, p, f: float = 1.0) -> np.ndarray:
+    """Exact ``psi`` after the camera's displacement, the point map ``P -> R P + p`` (``(B, 3, 3)``, ``(B, 3)``),
+    for points or for lines and their planes (module docstring)."""
     s, depth = feature.split(psi)
-    R, p = point_motion(twist, dt)
     if isinstance(feature, Points):
         P = Points.to_camera_points(s, depth, f)
         P = np.einsum("bij,bnj->bni", R, P) + p[:, None, :]
         return feature.join(*Points.from_camera_points(P, f))
     if isinstance(feature, Lines):
-        n, d = plane_motion(depth[..., :3], depth[..., 3], twist[:, None, :], dt[:, None])
-        m_I, d_I = plane_motion(interpretation_normal(s, f), 0.0, twist[:, None, :], dt[:, None])
+        R, p = R[:, None], p[:, None]
+        n, d = transform_plane(depth[..., :3], depth[..., 3], R, p)
+        m_I, d_I = transform_plane(interpretation_normal(s, f), 0.0, R, p)
         # the plane through the new camera centre that holds the moved line: d n_I' - d_I' n'
         m = d[..., None] * m_I - d_I[..., None] * n
         lines = line_of_normal(m, f, near=s[..., 1])
         return feature.join(lines, np.concatenate([n, d[..., None]], axis=-1))
-    raise ValueError(f"no screw-motion flow for features {feature.name!r}; it has one for points and lines")
+    raise ValueError(f"no rigid-motion flow for features {feature.name!r}; it has one for points and lines")
+
+
+def screw_flow(feature: Feature, psi, twist, dt, f: float = 1.0) -> np.ndarray:
+    """Exact ``psi`` after ``dt`` (``(B,)``) at the constant camera twist ``(B, 6)``: :func:`rigid_flow` of the
+    SE(3) exponential."""
+    return rigid_flow(feature, psi, *point_motion(twist, dt), f)
 
 
 def scipy_flow(platform: Platform, feature: Feature, psi, u, q_k, dt, f: float = 1.0, rtol: float = 1e-12,
@@ -120,15 +135,15 @@ def scipy_flow(platform: Platform, feature: Feature, psi, u, q_k, dt, f: float =
 
 
 def closed_form_kind(platform, feature) -> str | None:
-    """Which closed form the pair has: ``"eq6"`` (the cart with a pan camera and points), ``"screw"`` (a
-    platform whose twist needs no configuration, with points or lines) or ``None``. ``platform`` may be a
-    platform or its class (so that an arm's pair is answered without building the arm)."""
+    """Which closed form the pair has: ``"eq6"`` (the cart with a pan camera and points: the paper's), ``"rigid"``
+    (a platform that gives its camera's exact displacement, with points or lines) or ``None``. ``platform`` may
+    be a platform or its class (so that an arm's pair is answered without building the arm)."""
     kind = platform if isinstance(platform, type) else type(platform)
     feature = feature if isinstance(feature, type) else type(feature)
     if issubclass(kind, CartPan) and issubclass(feature, Points):
         return "eq6"
-    if not kind.configuration and issubclass(feature, (Points, Lines)):
-        return "screw"
+    if kind.has_camera_motion_defined() and issubclass(feature, (Points, Lines)):
+        return "rigid"
     return None
 
 
@@ -145,13 +160,13 @@ def closed_form(platform: Platform, feature: Feature, f: float = 1.0) -> Callabl
             return exact.propagate(psi, u, q[:, 0], dt)
 
         return cart_flow
-    if kind == "screw":
+    if kind == "rigid":
 
-        def constant_twist_flow(psi, u, q, dt):
-            """The screw motion at the platform's constant twist."""
-            return screw_flow(feature, psi, platform.camera_twist(u, q), dt, f)
+        def rigid_motion_flow(psi, u, q, dt):
+            """The features moved by the camera's exact displacement over the period."""
+            return rigid_flow(feature, psi, *platform.camera_motion(u, q, dt), f)
 
-        return constant_twist_flow
+        return rigid_motion_flow
     return None
 
 

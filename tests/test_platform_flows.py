@@ -12,7 +12,7 @@ import estimators
 from estimators import DepthCrossingError
 from estimators.platform_flows import PlatformEstimator, has_closed_form
 from robot import platforms
-from robot.features import image_line, interpretation_normal
+from robot.features import Points, image_line, interpretation_normal
 from robot.geometry import RobotGeometry
 
 GEOMETRY = RobotGeometry(Dx=0.12, Cx=0.04, Cy=-0.03)
@@ -179,16 +179,36 @@ def test_cart_fixed_screw_motion_equals_eq_6_with_varpi_zero(rng):
     np.testing.assert_allclose(ours, ref, rtol=1e-13, atol=1e-13)
 
 
-def test_cart_pan_lines_has_no_closed_form_and_rk4_converges():
-    assert has_closed_form("cart-pan", "points") and not has_closed_form("cart-pan", "lines")
+def test_which_pairs_have_a_closed_form():
+    assert has_closed_form("cart-pan", "points") and has_closed_form("cart-pan", "lines")
     assert has_closed_form("cart-fixed", "lines") and has_closed_form("free-camera", "points")
-    assert not has_closed_form("panda", "points")  # answered from the class: no Robotics Toolbox needed
-    with pytest.raises(ValueError, match="no closed form is known for platform 'cart-pan' with features 'lines'"):
-        PlatformEstimator("cart-pan", "lines", method="exact")
-    psi, u, q = np.array([0.2, 0.4, 0.1, -0.2, 1.0, -2.5]), np.array([0.3, 0.5, -0.8]), np.array([0.2])
-    fine = PlatformEstimator("cart-pan", "lines", substeps=64).propagate(psi, u, q, 0.5)
-    coarse = PlatformEstimator("cart-pan", "lines", substeps=8).propagate(psi, u, q, 0.5)
-    assert np.abs(fine - coarse).max() < 1e-8
+    assert has_closed_form("panda", "points")  # answered from the class: no Robotics Toolbox needed
+
+    class TwistOnly(platforms.FreeCamera):
+        name = "twist-only"
+        _camera_motion = platforms.Platform._camera_motion  # a plugin that gives its twist and nothing more
+
+    assert not has_closed_form(TwistOnly, "points")
+    with pytest.raises(ValueError, match="no closed form is known for platform 'twist-only' with features 'points'"):
+        PlatformEstimator(TwistOnly(), method="exact")
+
+
+def test_cart_pan_rigid_motion_equals_eq_6_and_its_lines_flow_equals_rk4(rng):
+    # the arc-and-pan displacement against eq. (6) (two exact forms: 1e-13); lines against RK4 x256 and scipy
+    cart = platforms.CartPan(GEOMETRY)
+    psi = np.concatenate([rng.uniform(-0.5, 0.5, (8, 6)), rng.uniform(1.0, 3.0, (8, 3))], axis=1)
+    u, theta = rng.uniform(-1, 1, (8, 3)), rng.uniform(-3, 3, (8, 1))
+    from estimators.platform_flows import rigid_flow
+
+    moved = rigid_flow(Points(), psi, *cart.camera_motion(u, theta, np.full(8, 0.4)))
+    np.testing.assert_allclose(moved, estimators.create("exact", geometry=GEOMETRY).propagate(psi, u, theta[:, 0], 0.4),
+                               rtol=1e-13, atol=1e-13)
+    lines, q = np.array([0.2, 0.4, 0.1, -0.2, 1.0, -2.5]), np.array([0.2])
+    exact = PlatformEstimator(cart, "lines", method="exact").propagate(lines, u[0], q, 0.5)
+    np.testing.assert_allclose(PlatformEstimator(cart, "lines", substeps=256).propagate(lines, u[0], q, 0.5), exact,
+                               atol=1e-12)
+    np.testing.assert_allclose(PlatformEstimator(cart, "lines", method="scipy").propagate(lines, u[0], q, 0.5), exact,
+                               atol=1e-10)
 
 
 @pytest.mark.parametrize("feature", ["points", "lines"])
@@ -258,14 +278,17 @@ def test_a_point_through_the_camera_plane_raises():
         est.propagate(np.array([0.0, 0.0, 0.5]), np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0]), None, 0.5)
 
 
-def test_arm_flows_converge(rng):
+def test_arm_flows_converge_to_its_closed_form(rng):
+    # forward kinematics at q and q + u dt gives the exact displacement; scipy and RK4 converge to it
     pytest.importorskip("roboticstoolbox")
     arm = platforms.create("panda")
-    assert not has_closed_form(arm, "points")
     psi = np.concatenate([rng.uniform(-0.3, 0.3, 4), rng.uniform(0.5, 1.0, 2)])
     q, u = arm.robot.qr, rng.uniform(-0.3, 0.3, 7)
+    exact = PlatformEstimator(arm, method="exact").propagate(psi, u, q, 0.2)
+    np.testing.assert_allclose(PlatformEstimator(arm, method="scipy").propagate(psi, u, q, 0.2), exact, atol=1e-10)
     steps = [1, 2, 4]
-    ref = PlatformEstimator(arm, substeps=32).propagate(psi, u, q, 0.2)
-    np.testing.assert_allclose(PlatformEstimator(arm, method="scipy").propagate(psi, u, q, 0.2), ref, atol=1e-10)
-    errors = _errors(lambda k: PlatformEstimator(arm, substeps=k), ref, psi, u, q, 0.2, steps)
+    errors = _errors(lambda k: PlatformEstimator(arm, substeps=k), exact, psi, u, q, 0.2, steps)
     assert errors[0] / errors[1] > 12 and errors[1] / errors[2] > 12, errors  # order 4: 16 per halving
+    lines = np.array([0.2, 0.4, 0.0, 0.0, 1.0, -0.8])
+    np.testing.assert_allclose(PlatformEstimator(arm, "lines", substeps=64).propagate(lines, u, q, 0.2),
+                               PlatformEstimator(arm, "lines", method="exact").propagate(lines, u, q, 0.2), atol=1e-11)

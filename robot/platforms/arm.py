@@ -7,7 +7,9 @@ to the camera frame ``c`` by the adjoint of the hand-eye transform ``T_ec``:
 
     nu_c = Ad(T_ec^-1) nu_e,   Ad(T_ec^-1) = [[R^T, -R^T [p]_x], [0, R^T]],   T_ec = (R, p).
 
-The twist changes with ``q`` inside a period, so no closed form of the image flow exists in general.
+The twist changes with ``q`` inside a period, but with the joint rates held the arm ends the period
+exactly at ``q + qdot dt``: the camera's displacement ``inv(T(q + qdot dt)) T(q)`` (forward kinematics
+``T = fkine(q) T_ec``) is exact, and so is the flow of a static scene's features.
 """
 
 from __future__ import annotations
@@ -94,6 +96,13 @@ class Arm(Platform):
         flat = q.reshape(-1, q.shape[-1])
         T = np.stack([np.asarray(self._robot.fkine(row).A) @ self._hand_eye for row in flat])
         return T.reshape(q.shape[:-1] + (4, 4))
+
+    def _camera_motion(self, u, q, dt):
+        # joints at constant rates end exactly at q + u dt; a static scene's features depend on the relative
+        # pose only, inv(T(q + u dt)) T(q), not on the path between
+        u, q = np.broadcast_arrays(u, q)
+        relative = np.linalg.inv(self.camera_pose(self._advance(q, u, dt))) @ self.camera_pose(q)
+        return relative[..., :3, :3], relative[..., :3, 3]
 
     def _camera_twist(self, u, q):
         u, q = np.broadcast_arrays(u, q)

@@ -63,7 +63,10 @@ class Platform(ABC):
     2. Implement :meth:`_camera_twist` (checked, broadcast arrays in; ``(..., 6)`` out) and
        :meth:`_advance` (``q`` after ``dt`` with ``u`` held, exact where the motion allows).
     3. Give :attr:`limits`, the input bounds.
-    4. Register it: ``robot.platforms.register("my-robot", MyPlatform)``, or from your package's
+    4. Optionally implement :meth:`_camera_motion`: the camera's exact displacement over a period, which
+       gives every feature of a static scene a closed-form flow (features depend on the relative pose
+       only, not on the path; a mobile base's pose and a joint angle under constant rates are exact).
+    5. Register it: ``robot.platforms.register("my-robot", MyPlatform)``, or from your package's
        ``pyproject.toml`` under ``[project.entry-points."visloss.platforms"]``.
     """
 
@@ -88,6 +91,31 @@ class Platform(ABC):
         if not (dt >= 0).all():
             raise ValueError(f"dt must be >= 0, got dt = {dt.min()}")
         return self._advance(q, u, dt)
+
+    def camera_motion(self, u, q, dt) -> tuple[np.ndarray, np.ndarray]:
+        """The camera's displacement over ``dt`` with ``u`` held from ``q``, as the map of a fixed point's camera
+        coordinates ``P -> R P + p``: ``(R (..., 3, 3), p (..., 3))``; only for platforms that give one
+        (:attr:`has_camera_motion`)."""
+        if not self.has_camera_motion:
+            raise NotImplementedError(f"platform {self.name!r} gives no exact camera motion over a period")
+        u, q = self.check(u, q)
+        dt = require_finite("dt", dt)
+        if not (dt >= 0).all():
+            raise ValueError(f"dt must be >= 0, got dt = {dt.min()}")
+        return self._camera_motion(u, q, dt)
+
+    @classmethod
+    def has_camera_motion_defined(cls) -> bool:
+        """Whether the class implements :meth:`_camera_motion` (read without building an instance)."""
+        return cls._camera_motion is not Platform._camera_motion
+
+    @property
+    def has_camera_motion(self) -> bool:
+        """Whether :meth:`camera_motion` is available: the pair with points or lines then has a closed form."""
+        return self.has_camera_motion_defined()
+
+    def _camera_motion(self, u: np.ndarray, q: np.ndarray, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
 
     def check(self, u, q) -> tuple[np.ndarray, np.ndarray]:
         """``u`` and ``q`` as finite float arrays of this platform's sizes, or a ``ValueError`` naming the bad one

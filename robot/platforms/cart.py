@@ -13,6 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from robot import formulas
 from robot.checks import reject_boolean_fields, require_finite, require_positive
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry, reduced_screw
 from robot.platforms.base import InputLimits, Platform
@@ -24,6 +25,33 @@ def planar_twist(screw) -> np.ndarray:
     twist = np.zeros(screw.shape[:-1] + (6,))
     twist[..., 1:4] = screw
     return twist
+
+
+def cart_camera_motion(u, theta, dt, geometry: RobotGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """The cart camera's exact displacement over ``dt`` with ``(v, omega, varpi)`` held from the pan angle ``theta``,
+    as the point map ``P -> R P + p`` of camera coordinates (module :mod:`robot.geometry`'s frames).
+
+    In the floor plane, as complex numbers, a point's horizontal camera coordinates ``w = z + i y`` and the camera
+    centre ``C = M + D_x e^{i phi} + e^{i (phi + theta)} (C_x + i C_y)`` give ``w_1 = e^{-i Delta} w_0 +
+    e^{-i alpha_1} (C_0 - C_1)``, with the camera's heading ``alpha = phi + theta``, ``Delta = (omega + varpi) dt``
+    and ``M`` moving along the unicycle arc (:func:`robot.formulas.arc`); the vertical ``x`` does not change.
+    """
+    u, theta, dt = (np.asarray(a, dtype=float) for a in (u, theta, dt))
+    v, w, pan = u[..., 0], u[..., 1], u[..., 2]
+    zero = np.zeros(np.broadcast_shapes(v.shape, theta.shape, dt.shape))
+    x1, y1, phi1 = formulas.arc(zero, zero, zero, v, w, dt, np.sin, np.cos,
+                                lambda a: formulas.sinc(a, np.sin, np.where))
+    theta1 = theta + pan * dt
+    mount = geometry.Cx + 1j * geometry.Cy
+    C0 = geometry.Dx + np.exp(1j * theta) * mount
+    C1 = x1 + 1j * y1 + geometry.Dx * np.exp(1j * phi1) + np.exp(1j * (phi1 + theta1)) * mount
+    offset = np.exp(-1j * (phi1 + theta1)) * (C0 - C1)
+    delta = (w + pan) * dt
+    c, s = np.cos(delta) + zero, np.sin(delta) + zero
+    R = np.zeros(zero.shape + (3, 3))
+    R[..., 0, 0] = 1.0
+    R[..., 1, 1], R[..., 1, 2], R[..., 2, 1], R[..., 2, 2] = c, -s, s, c
+    return R, np.stack([zero, offset.imag, offset.real], axis=-1)
 
 
 def _check_speeds(max_speeds, inputs: str) -> None:
@@ -60,6 +88,9 @@ class CartPan(Platform):
 
     def _camera_twist(self, u, q):
         return planar_twist(reduced_screw(q[..., 0], u, self.geometry))
+
+    def _camera_motion(self, u, q, dt):
+        return cart_camera_motion(u, q[..., 0], dt, self.geometry)
 
     def _advance(self, q, u, dt):
         # theta(t) = theta_k + varpi t, the pan motion of eq. (5)
@@ -98,6 +129,9 @@ class CartFixed(Platform):
 
     def _camera_twist(self, u, q):
         return planar_twist(reduced_screw(np.full(u.shape[:-1], self.theta), self.pan_input(u), self.geometry))
+
+    def _camera_motion(self, u, q, dt):
+        return cart_camera_motion(self.pan_input(u), self.theta, dt, self.geometry)
 
     def _advance(self, q, u, dt):
         return np.broadcast_to(q, np.broadcast_shapes(q.shape[:-1], u.shape[:-1], np.shape(dt)) + (0,)).copy()

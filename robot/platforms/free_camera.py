@@ -11,6 +11,7 @@ import numpy as np
 
 from robot.checks import reject_boolean_fields, require_positive
 from robot.platforms.base import InputLimits, Platform
+from robot.platforms.rigid_motion import point_motion
 
 
 @dataclass(frozen=True)
@@ -42,3 +43,7 @@ class FreeCamera(Platform):
 
     def _advance(self, q, u, dt):
         return np.broadcast_to(q, np.broadcast_shapes(q.shape[:-1], u.shape[:-1], np.shape(dt)) + (0,)).copy()
+
+    def _camera_motion(self, u, q, dt):
+        # a constant twist: the screw motion, exactly
+        return point_motion(u, dt)

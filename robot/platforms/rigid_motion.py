@@ -71,12 +71,16 @@ def point_motion(twist, t) -> tuple[np.ndarray, np.ndarray]:
     return R, -np.einsum("...ij,...j->...i", J, v)
 
 
-def plane_motion(normal, offset, twist, t) -> tuple[np.ndarray, np.ndarray]:
-    """The plane ``n . P + d = 0`` in camera coordinates after ``t`` seconds at the constant twist:
-    ``n' = R n`` and ``d' = d - n' . p`` with ``(R, p)`` of :func:`point_motion`."""
-    R, p = point_motion(twist, t)
+def transform_plane(normal, offset, R, p) -> tuple[np.ndarray, np.ndarray]:
+    """The plane ``n . P + d = 0`` after the point map ``P -> R P + p``: ``n' = R n`` and ``d' = d - n' . p``."""
     n = np.einsum("...ij,...j->...i", R, np.asarray(normal, dtype=float))
     return n, np.asarray(offset, dtype=float) - np.sum(n * p, axis=-1)
+
+
+def plane_motion(normal, offset, twist, t) -> tuple[np.ndarray, np.ndarray]:
+    """The plane ``n . P + d = 0`` in camera coordinates after ``t`` seconds at the constant twist
+    (:func:`transform_plane` of :func:`point_motion`)."""
+    return transform_plane(normal, offset, *point_motion(twist, t))
 
 
 def pose_step(twist, t) -> np.ndarray:
