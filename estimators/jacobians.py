@@ -34,7 +34,7 @@ def central_state_jacobian(flow_map, psi, qdot, theta, dt) -> np.ndarray:
     samples = p + np.concatenate([np.diag(h), -np.diag(h)])
     out = flow_map(samples, np.repeat(qdot2, 2 * m, axis=0), np.broadcast_to(theta2, (2 * m,)),
                    np.broadcast_to(dt2, (2 * m,)))
-    return ((out[:m] - out[m:]) / (2.0 * h)).T
+    return ((out[:m] - out[m:]) / (2.0 * h)[:, None]).T  # row j of the differences: d Phi / d psi_j
 
 
 def central_input_jacobians(flow_map, psi, qdot, theta, dt) -> tuple[np.ndarray, np.ndarray]:

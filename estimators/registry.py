@@ -43,7 +43,6 @@ _BUILTINS: dict[str, str] = {
     "ekf": "estimators.ekf:EKFEstimator",
     "ukf": "estimators.ukf:UKFEstimator",
     "ekf-rk4": "estimators.ekf:EKFRK4Estimator",
-    "ukf-rk4": "estimators.ukf:UKFRK4Estimator",
     "exact-jax": "estimators.exact_jax:ExactJaxEstimator",
 }
 #: What each built-in declares where it differs from :meth:`Estimator.properties`'s defaults, so that listing
@@ -60,7 +59,6 @@ _BUILTIN_PROPERTIES: dict[str, dict[str, Any]] = {
     "ekf": {"provides_covariance": True, "learns_depth": True, "flow": "exact"},
     "ukf": {"provides_covariance": True, "learns_depth": True, "flow": "exact"},
     "ekf-rk4": {"provides_covariance": True, "learns_depth": True, "flow": "rk4"},
-    "ukf-rk4": {"provides_covariance": True, "learns_depth": True, "flow": "rk4"},
     "exact-jax": {"exact": True, "differentiable": True},
     "exact-numba": {"exact": True},
 }

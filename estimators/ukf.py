@@ -1,9 +1,9 @@
-"""``ukf`` and ``ukf-rk4``: the unscented Kalman filter (filterpy's ``UnscentedKalmanFilter``) over a flow.
+"""``ukf``: the unscented Kalman filter (filterpy's ``UnscentedKalmanFilter``) over a flow.
 
 The same model, options and interface as every :class:`estimators.kalman.KalmanFilter`
 (``docs/filters.md``); only the prior differs from the EKF's: the sigma points go
 through the flow in one batched call, so the predicted mean is their weighted
-mean, not the flow's own. ``ukf`` runs on ``exact``, ``ukf-rk4`` on ``rk4``.
+mean, not the flow's own. ``ukf`` runs on ``exact``; ``create("ukf", flow="rk4")`` on ``rk4``.
 """
 
 from __future__ import annotations
@@ -88,10 +88,3 @@ class UKFEstimator(KalmanFilter):
         ukf.update(values, R=R)
         nis = float(ukf.y @ ukf.SI @ ukf.y)
         return self._finish(state, ukf.x, joseph_update(P, ukf.K, idx, R), nis, idx.size, seen=measurement.z is None)
-
-
-class UKFRK4Estimator(UKFEstimator):
-    """``ukf-rk4``: the unscented Kalman filter over ``rk4``'s flow."""
-
-    name = "ukf-rk4"
-    flow = "rk4"

@@ -28,6 +28,7 @@ SLOW = {
     "test_compare.py::test_compare_writes_everything": 8.6,
     "test_ekf.py::test_consistency_closed_loop_exp_like_reduced": 7.7,
     "test_compare.py::test_rerun_and_replay_are_bit_identical": 5.7,
+    "test_kalman.py::test_ekf_rk4_closed_loop_errors_are_the_ekfs_plus_rk4s_step_error": 4.7,
     "test_sweep_integrity.py::test_the_report_reads_the_scenario_as_run": 5.1,
     "test_robustness.py::test_compare_reruns_reuse_stored_runs_and_give_the_same_summary": 4.6,
     "test_ekf.py::test_consistency_reduced_open_loop": 4.5,

@@ -21,7 +21,7 @@ from helpers import GEOMETRIES, make_estimator, random_case, rel_err
 FILTERS = ("ekf", "ukf")
 
 
-@pytest.mark.parametrize("name", FILTERS + ("ekf-rk4", "ukf-rk4"))
+@pytest.mark.parametrize("name", FILTERS + ("ekf-rk4",))
 def test_registered_with_covariance(name):
     """A filter is never exact itself: its capabilities name the flow that carries its mean."""
     est = estimators.create(name)
