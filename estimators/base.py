@@ -38,7 +38,7 @@ To implement a new estimator
 4. Filters override :meth:`Estimator.predict` and :meth:`Estimator.update`
    to carry ``EstimatorState.cov``; what an estimator carries between calls
    goes in ``EstimatorState.memory`` as a frozen dataclass of its own (as
-   :class:`estimators.ekf.FilterMemory`).
+   :class:`estimators.kalman.FilterMemory`).
 5. Register it: ``estimators.register("my-name", MyEstimator)`` at run time
    (a plain function returning an estimator works too, with its properties
    given as ``properties={...}``: they are never read by building one), or in your
