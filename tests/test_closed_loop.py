@@ -109,7 +109,7 @@ def test_paper_sim_loss_windows_match_visibility(paper):
         covered[w["start_step"] : w["start_step"] + w["length_steps"]] = True
         # recompute the window's max error by hand from the logged arrays (1e-12 rel)
         k = slice(w["start_step"], w["start_step"] + w["length_steps"])
-        err = np.linalg.norm(log["s"][k] - log["s_est"][k], axis=1) * sc.camera.camera.pixels_per_unit
+        err = np.linalg.norm(log["s"][k] - log["s_est"][k], axis=1) * sc.robot.pixels_per_unit
         assert w["max_s_error_px"] == pytest.approx(err.max(), rel=1e-12, abs=1e-300)
     np.testing.assert_array_equal(covered, lost)
 
@@ -165,7 +165,7 @@ def test_reduced_run_every_estimator(name, reduced, reduced_runs):
     assert m["collided"] is False
     assert m.get("aborted") is None
     assert np.all(log["clearance"] > 0)
-    s_err, z_err = metrics.estimation_errors(log, reduced.camera.camera.pixels_per_unit)
+    s_err, z_err = metrics.estimation_errors(log, reduced.robot.pixels_per_unit)
     assert np.all(np.isfinite(s_err)) and np.all(np.isfinite(z_err))
     windows = m["loss_windows"]
     assert windows[0]["start_step"] == 20 and windows[0]["length_steps"] >= 60
@@ -351,7 +351,7 @@ def test_a_run_ends_on_the_step_its_estimate_has_settled(paper):
     model, f_model = sc.model_geometry()
     L = interaction_matrix(s_star, z_star, f_model)
     projector = L @ np.linalg.pinv(L)  # independent of the controller's own pseudo-inverse
-    px = sc.camera.camera.pixels_per_unit
+    px = sc.robot.pixels_per_unit
     believed = np.array([np.linalg.norm(projector @ (s - s_star)) * px for s in log["s_est"]])
     threshold = sc.stop_threshold_px or sc.success_threshold_px
     inside = believed < threshold

@@ -148,7 +148,7 @@ def hand_flips(x: list[float]) -> int:
 
 def hand_row(arrays: dict, meta: dict, sc: scenarios.Scenario) -> dict:
     """The summary row of a run from its arrays and ``log.json`` contents (keys of ``compare.ROW_KEYS``)."""
-    px = sc.camera.camera.pixels_per_unit
+    px = sc.robot.pixels_per_unit
     s_err, z_err = hand_errors(arrays, px)
     t = arrays["t"].tolist()
     se, ze, since = [], [], []
@@ -238,7 +238,7 @@ def test_the_busy_run_is_not_trivial(busy):
     assert any(length == 1 for _, length in windows)  # a one-step window
     assert any(b[0] - (a[0] + a[1]) == 1 for a, b in zip(windows, windows[1:]))  # windows one step apart
     assert windows[-1][0] + windows[-1][1] == log.steps  # a window lasting to the end
-    s_err, z_err = hand_errors(log.arrays, sc.camera.camera.pixels_per_unit)
+    s_err, z_err = hand_errors(log.arrays, sc.robot.pixels_per_unit)
     complete = visible.all(axis=1)
     assert min(e for e, c in zip(s_err, complete) if c) > 0  # noise: the estimate is the noisy measurement
     assert len(set(s_err)) == log.steps and max(z_err) > 0
@@ -252,7 +252,7 @@ def test_metrics_json_is_what_the_log_says(busy_saved):
     arrays, meta, m = read_run(folder)
     assert set(m) == METRIC_KEYS and returned == m
     assert metrics.run_metrics(log, sc) == m
-    want_windows = hand_window_metrics(arrays, sc.camera.camera.pixels_per_unit)
+    want_windows = hand_window_metrics(arrays, sc.robot.pixels_per_unit)
     assert [(w["start_step"], w["length_steps"]) for w in m["loss_windows"]] == hand_windows(arrays["visible"])
     assert len(m["loss_windows"]) == len(want_windows) >= 5
     for got, want in zip(m["loss_windows"], want_windows):
@@ -261,7 +261,7 @@ def test_metrics_json_is_what_the_log_says(busy_saved):
             assert close(got[key], want[key]), (got["start_step"], key, got[key], want[key])
     s_star, _ = sc.desired_features()
     last = arrays["s"][-1].tolist()
-    final = math.sqrt(math.fsum((a - b) ** 2 for a, b in zip(last, s_star.tolist()))) * sc.camera.camera.pixels_per_unit
+    final = math.sqrt(math.fsum((a - b) ** 2 for a, b in zip(last, s_star.tolist()))) * sc.robot.pixels_per_unit
     assert close(m["final_feature_error_px"], final)
     clearance = arrays["clearance"].tolist()
     assert m["min_clearance_m"] == min(clearance) > 0
@@ -350,7 +350,7 @@ def hand_log(paper, t=T, visible=VISIBLE, s_err=S_ERR, z_err=Z_ERR, clearance_mi
              aborted=None, nan_depth_at=None) -> RunLog:
     """Two points; ``||s - s~||`` = ``s_err`` px (all on the first coordinate), ``||z - z~||`` = ``z_err``."""
     n = len(t)
-    px = paper.camera.camera.pixels_per_unit
+    px = paper.robot.pixels_per_unit
     s = np.tile([0.1, -0.2, 0.3, 0.05], (n, 1))
     s_est = s.copy()
     s_est[:, 0] -= np.asarray(s_err) / px
@@ -380,7 +380,7 @@ def test_hand_made_windows_and_errors(paper):
     log = hand_log(paper, nan_depth_at=6)
     assert hand_windows(log["visible"]) == [(0, 2), (3, 1), (5, 3), (10, 2)]
     assert metrics.loss_windows(log["visible"]) == [(0, 2), (3, 1), (5, 3), (10, 2)]
-    s_err, z_err = metrics.estimation_errors(log, paper.camera.camera.pixels_per_unit)
+    s_err, z_err = metrics.estimation_errors(log, paper.robot.pixels_per_unit)
     assert s_err == pytest.approx(S_ERR, rel=REL) and z_err == pytest.approx(Z_ERR, rel=REL)
     m = metrics.run_metrics(log, paper)
     assert [w["start_step"] for w in m["loss_windows"]] == [0, 3, 5, 10]

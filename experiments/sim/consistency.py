@@ -24,6 +24,7 @@ import estimators as _estimators
 from estimators.base import Estimator, EstimatorState, Measurement
 from experiments.sim import closed_loop, scenario as scenarios
 from experiments.sim.metrics import loss_windows
+from experiments.sim.parts import DepthMode
 from experiments.sim.runlog import RunLog
 from experiments.sim.tuning import create_estimator
 from experiments.sim.open_loop import synthetic_motion
@@ -56,7 +57,8 @@ def exp_like_source(**top) -> dict:
 def start_depth(sc: scenarios.Scenario) -> float:
     """Mean true depth of the landmark's points at the start pose (m)."""
     scene = sc.scene
-    return float(camera_coordinates(scene.landmark.points, scene.start_pose, scene.start_pan, sc.robot.geometry)[:, 2].mean())
+    z = camera_coordinates(scene.landmark.points, scene.start_pose, scene.start_pan, sc.robot.geometry)[:, 2]
+    return float(z.mean())
 
 
 class RecordingFilter(Estimator):
@@ -205,7 +207,7 @@ def open_loop_consistency(runs: int = 20, visible_steps: int = 200, loss_steps: 
     for _ in range(runs):
         est = _estimators.create(estimator, geometry=sc.robot.geometry, f=sc.robot.f, delay_fraction=delay_fraction,
                                  depth_guess=guess, **options)
-        e_run, converged_at = _open_loop_run(sc, est, motion, Encoders(enc_model), rng, visible_steps, depth,
+        e_run, converged_at = _open_loop_run(sc, est, motion, Encoders(enc_model), rng, visible_steps, DepthMode(depth),
                                              jitter, nis)
         nees.append(e_run)
         conv.append(converged_at if converged_at is not None else math.nan)
@@ -221,7 +223,7 @@ def _truth(sc, pose, theta) -> np.ndarray:
     return join_psi(*project(sc.scene.landmark.points, pose, theta, sc.robot.geometry, sc.robot.f))
 
 
-def _open_loop_run(sc, est, motion, enc, rng, visible_steps: int, depth: str, jitter: float, nis: list):
+def _open_loop_run(sc, est, motion, enc, rng, visible_steps: int, depth: DepthMode, jitter: float, nis: list):
     """One run of :func:`open_loop_consistency`: the NEES of each lost step and when the depth converged;
     appends each update's ``(nis, dof)`` to ``nis``."""
     T, n = sc.run.sample_period, sc.scene.landmark.n
@@ -232,7 +234,7 @@ def _open_loop_run(sc, est, motion, enc, rng, visible_steps: int, depth: str, ji
         psi = _truth(sc, pose, theta)
         s, z = split_psi(psi)
         if k < visible_steps:
-            meas = Measurement(s=s + rng.normal(0.0, noise, 2 * n), z=z if depth == "oracle" else None)
+            meas = Measurement(s=s + rng.normal(0.0, noise, 2 * n), z=z if depth is DepthMode.ORACLE else None)
             if state is None:
                 state = est.reset(meas)
             else:

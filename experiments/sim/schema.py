@@ -1,9 +1,12 @@
 """The scenario file's schema: every TOML field with its type, unit, default, range and meaning.
 
-Types and defaults come from the dataclasses each table fills (and from the
-scenario reader's own tables for the top-level fields), so they cannot drift
-from what :func:`experiments.sim.scenario.from_dict` accepts; units, ranges
-and meanings are written here, once. ``tests/test_schema.py`` checks that the
+Types and defaults come from the dataclasses each table fills, so they cannot
+drift from what :func:`experiments.sim.scenario.from_dict` accepts. The
+top-level fields, ``[calibration]`` and ``[hand_occlusion]`` declare their
+unit, range and meaning on their dataclass fields
+(:func:`experiments.sim.parts.declared`, which the reader's checks and
+defaults read too); those of the robot's, the controller's and the world's
+dataclasses are written here, in :data:`DOCS`, once. ``tests/test_schema.py`` checks that the
 fields listed are exactly those the reader accepts, table by table, and that
 each has its description. The documentation's scenario reference is
 generated from :func:`fields` (``docs/gen_pages.py``).
@@ -220,8 +223,8 @@ def by_table() -> dict[str, list[Field]]:
 def markdown() -> str:
     """The scenario reference page: one table per TOML table."""
     lines = ["# Scenario reference", "",
-             "Every field of a scenario file (`experiments/scenarios/*.toml`), generated from the reader's schema",
-             "(`experiments/sim/schema.py`). A field left out takes its default; a wrong type, an unknown name or a",
+             "Every field of a scenario file (`experiments/scenarios/*.toml`), generated from the fields' declarations",
+             "(`experiments/sim/parts.py`, `experiments/sim/schema.py`). A field left out takes its default; a wrong type, an unknown name or a",
              "value out of range is refused before anything runs, naming the field. Any field can be changed from the",
              "command line by its dotted path: `visloss run paper-sim --set control.kv=0.4`.", ""]
     for table, rows in by_table().items():
