@@ -23,6 +23,8 @@ import numpy as np
 
 from estimators._checks import raise_if_depth_crossing
 from estimators.base import Estimator
+from robot.geometry import screw_components
+from robot.interaction import point_rates
 
 
 @lru_cache(maxsize=None)
@@ -33,14 +35,9 @@ def _integrator(n: int, Dx: float, Cx: float, Cy: float, f: float, rtol: float, 
     theta = ca.SX.sym("theta")
     par = ca.SX.sym("p", 4)  # v, omega, varpi, dt
     v, w, p, dt = par[0], par[1], par[2], par[3]
-    c, s = ca.cos(theta), ca.sin(theta)
-    Vy = -s * v + (Dx * c + Cx) * w + Cx * p
-    Vz = c * v + (Dx * s - Cy) * w - Cy * p
-    Wx = -w - p
+    Vy, Vz, Wx = screw_components(v, w, p, theta, Dx, Cx, Cy, ca.sin, ca.cos)
     X, Y, z = psi[0 : 2 * n : 2], psi[1 : 2 * n : 2], psi[2 * n :]
-    dX = X / z * Vz + X * Y / f * Wx
-    dY = -f / z * Vy + Y / z * Vz + (f + Y * Y / f) * Wx
-    dz = -Vz - z * Y / f * Wx
+    dX, dY, dz = point_rates(X, Y, z, Vy, Vz, Wx, f)
     rhs = ca.SX.zeros(3 * n + 1)
     rhs[0 : 2 * n : 2] = dX
     rhs[1 : 2 * n : 2] = dY

@@ -80,12 +80,18 @@ def reduced_screw(theta, qdot, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> 
     """
     qdot = np.asarray(qdot, dtype=float)
     theta = np.asarray(theta, dtype=float)
-    v, w, p = qdot[..., 0], qdot[..., 1], qdot[..., 2]
-    c, s = np.cos(theta), np.sin(theta)
-    Dx, Cx, Cy = geometry.Dx, geometry.Cx, geometry.Cy
+    screw = screw_components(qdot[..., 0], qdot[..., 1], qdot[..., 2], theta, geometry.Dx, geometry.Cx, geometry.Cy,
+                             np.sin, np.cos)
+    return np.stack(np.broadcast_arrays(*screw), axis=-1)
+
+
+def screw_components(v, w, p, theta, Dx, Cx, Cy, sin, cos):
+    """``(V_yC, V_zC, Omega_xC)`` of eq. (1) from ``(v, omega, varpi)``, the math functions passed in
+    (numpy here, CasADi's symbols in ``casadi-cvodes``)."""
+    c, s = cos(theta), sin(theta)
     Vy = -s * v + (Dx * c + Cx) * w + Cx * p
     Vz = c * v + (Dx * s - Cy) * w - Cy * p
-    return np.stack(np.broadcast_arrays(Vy, Vz, -(w + p)), axis=-1)
+    return Vy, Vz, -(w + p)
 
 
 def reduced_jacobian_inverse(theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY) -> np.ndarray:

@@ -55,7 +55,14 @@ def psi_dot(psi, qdot, theta, geometry: RobotGeometry = PAPER_SIM_GEOMETRY, f: f
     screw = reduced_screw(theta, qdot, geometry)
     Vy, Vz, Wx = (screw[..., k : k + 1] for k in range(3))
     out = np.empty(np.broadcast_shapes(psi.shape, screw.shape[:-1] + (1,)))
-    out[..., 0 : 2 * n : 2] = X / z * Vz + X * Y / f * Wx
-    out[..., 1 : 2 * n : 2] = -f / z * Vy + Y / z * Vz + (f + Y * Y / f) * Wx
-    out[..., 2 * n :] = -Vz - z * Y / f * Wx
+    out[..., 0 : 2 * n : 2], out[..., 1 : 2 * n : 2], out[..., 2 * n :] = point_rates(X, Y, z, Vy, Vz, Wx, f)
     return out
+
+
+def point_rates(X, Y, z, Vy, Vz, Wx, f: float = 1.0):
+    """``(dX/dt, dY/dt, dz/dt)`` of eq. (3)-(4) for points ``(X, Y, z)`` under the camera screw ``(V_y, V_z,
+    Omega_x)``: plain arithmetic, so numpy arrays and CasADi's symbols alike."""
+    dX = X / z * Vz + X * Y / f * Wx
+    dY = -f / z * Vy + Y / z * Vz + (f + Y * Y / f) * Wx
+    dz = -Vz - z * Y / f * Wx
+    return dX, dY, dz

@@ -188,3 +188,23 @@ def test_ray_slopes_invert_the_pixels_of_a_ray():
     col, row = camera.pixel_coordinates(image_features(cam, camera.f))
     np.testing.assert_allclose(camera.column_slope(col), cam[:, 1] / cam[:, 2], rtol=0, atol=1e-15)
     np.testing.assert_allclose(camera.row_slope(row), cam[:, 0] / cam[:, 2], rtol=0, atol=1e-15)
+
+
+def test_casadi_right_hand_side_is_the_shared_screw_and_point_rates():
+    ca = pytest.importorskip("casadi")
+    from robot.geometry import reduced_screw, screw_components
+    from robot.interaction import point_rates, psi_dot
+
+    g = RobotGeometry(Dx=0.2, Cx=-0.03, Cy=0.04)
+    x = ca.SX.sym("x", 7)  # X, Y, z, v, omega, varpi, theta
+    screw = screw_components(x[3], x[4], x[5], x[6], g.Dx, g.Cx, g.Cy, ca.sin, ca.cos)
+    rhs = ca.Function("rhs", [x], [ca.vertcat(*point_rates(x[0], x[1], x[2], *screw, 0.5))])
+    rng = np.random.default_rng(RNG_SEED)
+    for X, Y, z, v, w, p, theta in rng.normal(size=(50, 7)).tolist():
+        z = abs(z) + 0.5
+        got = np.array(rhs([X, Y, z, v, w, p, theta])).ravel()
+        expected = psi_dot(np.array([X, Y, z]), np.array([v, w, p]), theta, g, 0.5)
+        np.testing.assert_allclose(got, expected, rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(np.array(ca.vertcat(*screw_components(v, w, p, theta, g.Dx, g.Cx, g.Cy, ca.sin,
+                                                                          ca.cos))).ravel(),
+                                   reduced_screw(theta, [v, w, p], g), rtol=1e-15, atol=1e-15)
