@@ -27,6 +27,7 @@ import estimators
 import estimators.exact as exact_mod
 import robot
 from estimators import DepthCrossingError, EstimatorState, Measurement
+from estimators.base import FastPath
 from estimators.exact import exact_flow, exact_flow_single
 from robot.geometry import RobotGeometry
 from robot.landmark import geometric_depths
@@ -801,7 +802,7 @@ class _Echo(exact_mod.ExactEstimator):
     """A careless implementation: it answers its (validated) input, or a float32 copy, or the wrong shape."""
 
     name = "echo"
-    _fast_path = exact_mod.FastPath()  # the checked array path only
+    _fast_path = FastPath()  # the checked array path only
     answer = "input"
 
     def _propagate(self, psi, qdot, theta, dt):
