@@ -161,17 +161,25 @@ def check_output_folder(out: Path, option: str = "--out") -> Path:
 
 
 class Timer:
-    """Wall seconds of a block, ``with Timer() as t: ...`` then ``t.seconds``: the one clock every timing of the
-    toolkit reads (:func:`round_times` and :func:`median_time` too)."""
+    """Wall seconds, the one clock every timing of the toolkit reads (:func:`round_times` and
+    :func:`median_time` too): ``with Timer() as t: ...`` then ``t.seconds`` for a block, or ``t = Timer()``
+    then ``t.elapsed`` for the seconds since it was made."""
 
     seconds: float = math.nan
+
+    def __init__(self) -> None:
+        self._start = time.perf_counter()
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self._start
 
     def __enter__(self) -> "Timer":
         self._start = time.perf_counter()
         return self
 
     def __exit__(self, *exc) -> None:
-        self.seconds = time.perf_counter() - self._start
+        self.seconds = self.elapsed
 
 
 def round_times(fn: Callable[[], Any], repeat: int, rounds: int = 5) -> list[float]:

@@ -60,3 +60,5 @@ def test_the_timings_come_from_one_timer():
     with provenance.Timer() as t:
         pass
     assert 0 <= t.seconds < 1
+    started = provenance.Timer()
+    assert 0 <= started.elapsed <= started.elapsed < 1

@@ -11,10 +11,10 @@ that guess and the NEES/NIS of the filters over seeded runs
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import estimators as _estimators
+from experiments import provenance
 from experiments.plots.depth import depth_figure
 from experiments.sim import closed_loop, scenario as scenarios
 from experiments.sim.consistency import (CONSISTENCY_CASES, GUESS_FACTOR, consistency, convergence_time,
@@ -72,7 +72,7 @@ def depth_study(out: Path, quick: bool = False) -> dict:
     ``quick``: 400 steps with an image failure at step 250 for 100 steps (instead of the hand
     occlusion), 4 estimators and 4 consistency runs instead of every estimator and 50.
     """
-    t0 = time.perf_counter()
+    clock = provenance.Timer()
     base = study_base(quick)
     sc0 = scenarios.from_dict(base)
     guess = GUESS_FACTOR * start_depth(sc0)
@@ -86,6 +86,6 @@ def depth_study(out: Path, quick: bool = False) -> dict:
             for label, est, d, opts in CONSISTENCY_CASES}
     data = {"guess_factor": GUESS_FACTOR, "depth_guess_m": guess, "true_start_depth_m": start_depth(sc0),
             "quick": quick, "rows": rows, "consistency": cons,
-            "ekf_depth_convergence_s": convergence_time(bands["ekf"].log), "elapsed_s": time.perf_counter() - t0}
+            "ekf_depth_convergence_s": convergence_time(bands["ekf"].log), "elapsed_s": clock.elapsed}
     write_study(Path(out), "depth", data, rows, depth_figure(logs, bands, cons, sc0, px, names))
     return data
