@@ -103,3 +103,11 @@ def test_bad_specs_name_the_field(change, field, tmp_path):
     with pytest.raises(sweep.SweepError, match=field.replace(".", r"\.")):
         sweep.run_sweep({**SPEC, **change}, tmp_path / "never", progress=False)
     assert not (tmp_path / "never").exists()  # nothing ran, nothing written
+
+
+def test_a_report_of_a_folder_that_is_no_sweep_says_so(tmp_path, capsys):
+    from experiments import cli
+
+    assert cli.main(["sweep", "report", str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"visloss: error: {tmp_path / 'nothing'} is not a sweep folder (no spec.json") and err.count("\n") == 1

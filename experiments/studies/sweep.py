@@ -295,6 +295,8 @@ def report(out: Path, allow_partial: bool = False) -> list[Path]:
     tables.
     """
     out = Path(out)
+    if not (out / "spec.json").is_file():
+        raise SweepError(f"{out} is not a sweep folder (no spec.json: `visloss sweep SPEC.toml --out {out}` writes one)")
     spec = json.loads((out / "spec.json").read_text())
     cells, bad = _verified_cells(out, spec, allow_partial)
     df = table(out, cells)
