@@ -60,8 +60,8 @@ def plugin_page() -> str:
              "A second-order estimator (the explicit midpoint rule on eq. (5)) as a package of its own. Install it",
              "beside visloss and it is registered through its entry point; nothing in visloss changes:", "",
              "```bash", "pip install -e examples/visloss-midpoint", "visloss estimators            # ... midpoint   order=2   batched",
-             "visloss run paper-sim --estimator midpoint", "python -m pytest tests/test_estimator_contract.py -k midpoint   # the shared suite",
-             "```", "", "visloss's tests do exactly this (`tests/test_plugin_example.py`). The files, as they are:", ""]
+             "visloss run paper-sim --estimator midpoint", "python -m pytest tests/estimators/test_estimator_contract.py -k midpoint   # the shared suite",
+             "```", "", "visloss's tests do exactly this (`tests/estimators/test_plugin_example.py`). The files, as they are:", ""]
     for rel, lang in (("pyproject.toml", "toml"), ("visloss_midpoint/__init__.py", "python")):
         lines += [f"## `{rel}`", "", f"```{lang}", (ex / rel).read_text().rstrip(), "```", ""]
     return "\n".join(lines)

@@ -49,7 +49,7 @@ To implement a new estimator
 
    ``estimators.spec("my-name")`` then gives its factory and properties to
    ``visloss run``, ``compare`` and the rest.
-6. Run the shared suite on it: ``tests/test_estimator_contract.py`` is
+6. Run the shared suite on it: ``tests/estimators/test_estimator_contract.py`` is
    parametrized over :func:`estimators.names`, so a registered plugin is
    tested like the built-ins.
 

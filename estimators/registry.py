@@ -47,7 +47,7 @@ _BUILTINS: dict[str, str] = {
 }
 #: What each built-in declares where it differs from :meth:`Estimator.properties`'s defaults, so that listing
 #: the estimators (``visloss estimators``) imports none of their backends (filterpy, scipy.integrate and numba
-#: take 0.5-1 s each). ``tests/test_registry.py`` checks every entry against its class.
+#: take 0.5-1 s each). ``tests/estimators/test_registry.py`` checks every entry against its class.
 _BUILTIN_PROPERTIES: dict[str, dict[str, Any]] = {
     "exact": {"exact": True},
     "euler": {"order": 1},

@@ -186,10 +186,10 @@ def round_times(fn: Callable[[], Any], repeat: int, rounds: int = 5) -> list[flo
     """Seconds per call of ``fn`` in each of ``rounds`` rounds of ``repeat`` calls."""
     timings = []
     for _ in range(rounds):
-        with Timer() as t:
-            for _ in range(repeat):
-                fn()
-        timings.append(t.seconds / repeat)
+        t = Timer()  # two clock reads a round, no more: the round is what is timed
+        for _ in range(repeat):
+            fn()
+        timings.append(t.elapsed / repeat)
     return timings
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from helpers import SEED
+from tests.helpers import SEED
 
 
 @pytest.fixture

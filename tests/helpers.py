@@ -16,6 +16,7 @@ Every random draw goes through a seeded ``numpy.random.Generator``.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -24,6 +25,12 @@ import estimators
 import robot
 from experiments.studies.cases import SINGULAR_INPUTS, relative_error
 from robot.geometry import PAPER_SIM_GEOMETRY, RobotGeometry
+
+#: where the tests' own files are, whichever folder of ``tests/`` a test module sits in
+TESTS = Path(__file__).resolve().parent
+ROOT = TESTS.parent
+DATA = TESTS / "data"
+LAYOUTS = TESTS / "layouts"
 
 SEED = 20080922  # IROS 2008
 

@@ -6,7 +6,7 @@ top-level fields, ``[calibration]`` and ``[hand_occlusion]`` declare their
 unit, range and meaning on their dataclass fields
 (:func:`experiments.sim.parts.declared`, which the reader's checks and
 defaults read too); those of the robot's, the controller's and the world's
-dataclasses are written here, in :data:`DOCS`, once. ``tests/test_schema.py`` checks that the
+dataclasses are written here, in :data:`DOCS`, once. ``tests/experiments/sim/test_schema.py`` checks that the
 fields listed are exactly those the reader accepts, table by table, and that
 each has its description. The documentation's scenario reference is
 generated from :func:`fields` (``docs/gen_pages.py``).
@@ -188,7 +188,7 @@ def _documented(table: str, name: str) -> tuple[str, str, str]:
         if f is not None and parts.declaration(f):
             d = parts.declaration(f)
             return d.unit, d.range, d.doc
-    return DOCS.get((table, name), ("", "", ""))  # a field without its entry: tests/test_schema.py fails
+    return DOCS.get((table, name), ("", "", ""))  # a field without its entry: tests/experiments/sim/test_schema.py fails
 
 
 def _from_dataclasses() -> list[tuple[str, str, str, str]]:

@@ -327,6 +327,8 @@ class Target:
 
     path: str
     report: bool = False
+    #: set when the words fit neither form: :func:`main` says it in one line, as every other mistake
+    misuse: str | None = None
 
 
 class _TargetAction(argparse.Action):
@@ -339,8 +341,8 @@ class _TargetAction(argparse.Action):
         elif words[0] != "report" and len(words) == 1:
             target = Target(words[0])
         else:
-            raise argparse.ArgumentError(self, "usage: visloss sweep SPEC.toml|NAME [--seeds N] or visloss sweep "
-                                               "report DIR [--allow-partial]")
+            target = Target(" ".join(words), misuse="usage: visloss sweep SPEC.toml|NAME [--seeds N] or visloss "
+                                                    "sweep report DIR [--allow-partial]")
         setattr(namespace, self.dest, target)
 
 
@@ -360,6 +362,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """``visloss sweep SPEC.toml|NAME`` or ``visloss sweep report DIR`` (:class:`Target`)."""
+    if args.target.misuse:
+        raise SweepError(f"sweep {args.target.path}: {args.target.misuse}")
     if args.target.report:
         return _report_main(Path(args.target.path), args.allow_partial)
     spec = with_seeds(load_spec(args.target.path), args.seeds)

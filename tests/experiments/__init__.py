@@ -1,0 +1,1 @@
+"""Tests of the package of the same name, one module of tests per module of code."""
