@@ -29,7 +29,7 @@ SLOW = {
     "test_ekf.py::test_consistency_closed_loop_exp_like_reduced": 7.7,
     "test_compare.py::test_rerun_and_replay_are_bit_identical": 5.7,
     "test_kalman.py::test_ekf_rk4_closed_loop_errors_are_the_ekfs_plus_rk4s_step_error": 4.7,
-    "test_sweep_integrity.py::test_the_report_reads_the_scenario_as_run": 5.1,
+    "test_sweep_report.py::test_the_report_reads_the_scenario_as_run": 5.1,
     "test_robustness.py::test_compare_reruns_reuse_stored_runs_and_give_the_same_summary": 4.6,
     "test_ekf.py::test_consistency_reduced_open_loop": 4.5,
     "test_ablation.py::test_the_ablation_study": 4.2,
@@ -42,7 +42,7 @@ SLOW = {
     "test_stored_runs.py::test_workers_end_when_compare_is_killed": 2.6,
     "test_sweep.py::test_a_killed_worker_loses_nothing": 2.4,
     "test_image_loop.py::test_paper_sim_on_images_succeeds_without_collision": 2.4,
-    "test_sweep_integrity.py::test_another_spec_in_the_same_folder_leaves_no_stale_report": 2.3,
+    "test_sweep_report.py::test_another_spec_in_the_same_folder_leaves_no_stale_report": 2.3,
     "test_compare.py::test_duration_and_sources_studies": 2.1,
     "test_compare.py::test_pdf_on_request": 2.1,
     "test_newcomer.py::test_bench_shows_each_row_as_it_is_measured": 2.1,
@@ -51,8 +51,8 @@ SLOW = {
 
 #: slow tests that check one rule, not a whole study: they still run against mutants (tests/mutation.py)
 MUTANTS = {
-    "test_sweep_integrity.py::test_the_report_reads_the_scenario_as_run",
-    "test_sweep_integrity.py::test_another_spec_in_the_same_folder_leaves_no_stale_report",
+    "test_sweep_report.py::test_the_report_reads_the_scenario_as_run",
+    "test_sweep_report.py::test_another_spec_in_the_same_folder_leaves_no_stale_report",
 }
 
 
