@@ -289,7 +289,7 @@ def write_outputs(out: Path, rows: list[dict], curves: list[dict], cfg: dict, lo
     paths.append(provenance.write_json(out / "manifest.json", provenance.manifest(
         log=str(log), config=cfg, estimators=names, checks=list(findings), input_gaps=list(notes))))
     if curves:
-        from experiments.plots.replay import replay_figures
+        from experiments.plots.masking_windows import replay_figures
 
         paths += replay_figures(rows, curves, out)
     return paths

@@ -16,7 +16,7 @@ eq. (7) regulates); it succeeds if the true features are then within
 Who owns what: the controller owns the task estimator's lifecycle (``reset``
 and ``update`` in :meth:`SwitchingController.command`, ``predict`` in
 :meth:`SwitchingController.predict`); the depth source
-(:class:`experiments.sim.depth.DepthSource`) owns its companion filter; this
+(:class:`experiments.sim.depth_source.DepthSource`) owns its companion filter; this
 module only moves the world and records.
 """
 
@@ -30,11 +30,11 @@ import numpy as np
 from control.controller import SensorInput, SwitchingController
 from estimators.base import DepthCrossingError
 from experiments import provenance
-from experiments.sim.depth import DepthSource
+from experiments.sim.depth_source import DepthSource
 from experiments.sim.metrics import run_metrics
 from experiments.sim.runlog import LOG_KEYS, RunLog
 from experiments.sim.scenario import Scenario, to_config
-from experiments.sim.tuning import create_estimator
+from experiments.sim.estimator_setup import create_estimator
 from robot.interaction import interaction_matrix
 from robot.landmark import split_psi
 from robot.obstacle_tracking import advance as advance_track, track_obstacle

@@ -26,7 +26,7 @@ from experiments.sim import closed_loop, scenario as scenarios
 from experiments.sim.metrics import loss_windows
 from experiments.sim.parts import DepthMode
 from experiments.sim.runlog import RunLog
-from experiments.sim.tuning import create_estimator
+from experiments.sim.estimator_setup import create_estimator
 from experiments.sim.open_loop import synthetic_motion
 from robot.kinematics import move
 from robot.landmark import camera_coordinates, join_psi, project, split_psi

@@ -9,7 +9,7 @@ depths come from while the landmark is seen, hence at the start of a loss:
 ``"fixed"``, the user's guess ``depth_guess`` (m) for every point;
 ``"ekf"``, the running estimate of a companion EKF that starts from
 ``depth_guess`` and learns the depth from the features while the robot
-moves, see :mod:`experiments.sim.depth`), ``depth_guess`` (m, > 0; required by
+moves, see :mod:`experiments.sim.depth_source`), ``depth_guess`` (m, > 0; required by
 ``"fixed"`` and ``"ekf"``), and the tables ``[robot]``,
 ``[camera]``, ``[landmark]`` (with ``[landmark.marker]``, an ArUco marker whose corners are the
 landmark's 4 points), ``[start]``, ``[goal]``, ``[sonar]``,

@@ -1,7 +1,7 @@
 """``visloss study depth``: depth at the start of a loss, and whether the filters' covariance is honest.
 
 exp-like is run with every estimator under each depth option (``oracle``,
-``fixed``, ``ekf``: :mod:`experiments.sim.depth`), the guess 50 % off the
+``fixed``, ``ekf``: :mod:`experiments.sim.depth_source`), the guess 50 % off the
 true depth at the start; the EKF's 3-sigma band, its depth convergence from
 that guess and the NEES/NIS of the filters over seeded runs
 (:mod:`experiments.sim.consistency`). Writes ``depth.json``, ``depth.csv``
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import estimators as _estimators
 from experiments import provenance
-from experiments.plots.depth import depth_figure
+from experiments.plots.filter_bands import depth_figure
 from experiments.sim import closed_loop, scenario as scenarios
 from experiments.sim.consistency import (CONSISTENCY_CASES, GUESS_FACTOR, consistency, convergence_time,
                                          exp_like_source, filter_run, start_depth)

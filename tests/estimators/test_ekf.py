@@ -1,6 +1,6 @@
 """The ``ekf`` and ``ukf`` estimators (filterpy on the exact flow) and the scenario's ``depth`` option.
 
-Seeded; the closed-loop checks run reduced exp-like variants (see ``experiments/sim/depth.py``).
+Seeded; the closed-loop checks run reduced exp-like variants (see ``experiments/sim/depth_source.py``).
 """
 
 from __future__ import annotations

@@ -136,7 +136,7 @@ def test_register_a_factory_function_and_duplicates(scratch_names):
 
 def test_a_plain_function_factory_works_everywhere(scratch_names):
     """The registry, not the caller, knows what a name declares: a function factory runs a closed loop."""
-    from experiments.sim import closed_loop, scenario, tuning
+    from experiments.sim import closed_loop, estimator_setup, scenario
 
     scratch_names += ["test-filter-factory", "test-declared"]
 
@@ -151,7 +151,7 @@ def test_a_plain_function_factory_works_everywhere(scratch_names):
     assert caps.provides_covariance and caps.learns_depth and caps.flow == "exact" and not caps.exact
     # run-time use reads the spec: filter tuning and the depth guess reach the function's options
     sc = scenario.with_fields(scenario.load("exp-like"), depth="ekf", depth_guess=1.5, max_steps=3)
-    est = tuning.create_estimator(sc, "test-filter-factory")
+    est = estimator_setup.create_estimator(sc, "test-filter-factory")
     assert est.depth_guess == 1.5 and est.feature_noise_px == sc.camera.feature_noise_px
     assert closed_loop.run(sc, "test-filter-factory").steps == 3
 

@@ -136,7 +136,7 @@ def test_a_bag_period_without_the_pan_velocity_is_a_gap(tmp_path):
 # --- g. the median of an even count is the mean of the two middle values --------------------------------
 
 def test_the_replay_summary_prints_the_median_of_two_windows(tmp_path, capsys, monkeypatch):
-    import experiments.plots.replay as replay_plots
+    import experiments.plots.masking_windows as replay_plots
 
     monkeypatch.setattr(replay_plots, "replay_figures", lambda *a, **k: [])
     _, _, log, toml = _write(tmp_path, _rows(), explicit=[(1, 2), (4, 3)])

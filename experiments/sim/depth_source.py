@@ -18,7 +18,7 @@ import numpy as np
 
 from estimators.base import Measurement
 from experiments.sim.parts import DepthMode
-from experiments.sim.tuning import create_estimator
+from experiments.sim.estimator_setup import create_estimator
 from robot.landmark import split_psi
 
 class DepthSource:

@@ -1,4 +1,4 @@
-"""The estimator as a run uses it: the robot's believed geometry, a filter tuned to the scenario's sensors."""
+"""Build the estimator a run uses (the robot's believed geometry, a filter tuned to the scenario's sensors)."""
 
 from __future__ import annotations
 
