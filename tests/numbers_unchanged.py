@@ -14,9 +14,12 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
+# run as a script, its folder would come first on the path, and tests/experiments would hide the package
+sys.path[0] = str(Path(__file__).resolve().parent.parent)
 
-from experiments.sim import closed_loop, overrides, scenario as scenarios
+import numpy as np  # noqa: E402
+
+from experiments.sim import closed_loop, overrides, scenario as scenarios  # noqa: E402
 
 LAYOUTS = Path(__file__).parent / "layouts"
 CASES = [(sc, est, ()) for sc in ("paper-sim", "exp-like")
