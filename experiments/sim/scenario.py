@@ -218,7 +218,7 @@ def _check_views(scene: Scene, robot: Robot) -> None:
     cam = robot.camera.camera
     for table, pose, pan in _views(scene):
         px = cam.to_pixels(project(scene.landmark.points, pose, pan, robot.geometry, cam.f)[0])
-        outside = ~((px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height))
+        outside = ~cam.contains(px[:, 0], px[:, 1])
         if outside.any():
             i = int(np.flatnonzero(outside)[0])
             raise ScenarioError(f"landmark point {i} is outside the image at {table} (pixel {number(px[i, 0], 1)}, "
