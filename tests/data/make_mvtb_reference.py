@@ -3,7 +3,7 @@ matrices for seeded inputs, and a run of its point IBVS simulation.
 
 MVTB (``machinevision-toolbox-python``) pulls opencv-python and opencv-contrib-python, which clash with
 the project's opencv-python-headless, so it is not a dependency: this script runs in a separate
-environment that has it (``python tests/data/make_mvtb_reference.py``) and tests/test_features.py
+environment that has it (``python tests/data/make_mvtb_reference.py``) and tests/robot/test_features.py
 checks robot.features against the stored matrices.
 
 Conventions, read from MVTB's source (``machinevisiontoolbox/Camera.py``):

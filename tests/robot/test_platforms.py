@@ -200,7 +200,7 @@ def test_the_docs_example_platform_works(monkeypatch):
     # docs/platforms.md's "Adding one" code, run as written: a drone with a constant twist has the screw flow
     from estimators.platform_flows import PlatformEstimator
 
-    text = (Path(__file__).resolve().parent.parent / "docs" / "platforms.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "docs" / "platforms.md").read_text()
     code = text.split("```python\n", 1)[1].split("```", 1)[0]
     module = types.ModuleType("docs_platform_example")
     monkeypatch.setitem(sys.modules, module.__name__, module)  # dataclasses look their module up

@@ -13,7 +13,7 @@ from robot import features
 from robot.features import Lines, Points, image_line, interpretation_normal
 from robot.platforms.rigid_motion import plane_motion, point_motion
 
-MVTB = json.loads((Path(__file__).parent / "data" / "mvtb_interaction.json").read_text())
+MVTB = json.loads((Path(__file__).resolve().parents[1] / "data" / "mvtb_interaction.json").read_text())
 
 
 def test_point_matrix_equals_mvtb_visjac_p_stored():
@@ -124,7 +124,7 @@ def _mvtb_delta_step(v) -> np.ndarray:
 def test_point_ibvs_repeats_mvtb_simulation():
     # MVTB's IBVS (tests/data/mvtb_ibvs.json): v = -lambda pinv(L) e, then pose = pose @ SE3.Delta(v); with our
     # point matrix and that step the run is MVTB's to round-off accumulated over 40 steps (1e-12)
-    run = json.loads((Path(__file__).parent / "data" / "mvtb_ibvs.json").read_text())
+    run = json.loads((Path(__file__).resolve().parents[1] / "data" / "mvtb_ibvs.json").read_text())
     f, gain = run["f"], run["lambda"]
     world = np.array(run["points_world"])
     p_star = np.array(run["p_star"])
