@@ -249,8 +249,61 @@ def capabilities(name: str):
     return Capabilities.of(declared_properties(name))
 
 
-def create(name_or_estimator, **options):
-    """An estimator by registered name or class (with keyword options such as ``Dx``, ``f``), or an instance as is."""
+#: The names :func:`create` builds for a platform or features other than the paper's, and what each is there.
+PLATFORM_NAMES: dict[str, str] = {"euler": "euler", "rk4": "rk4", "scipy": "scipy", "exact": "exact",
+                                  "hold-last": "hold-last"}
+
+
+def _is_default_pair(platform, features) -> bool:
+    return platform in (None, "cart-pan") and features in (None, "points")
+
+
+def _create_for_platform(name, platform, features, options):
+    """``name`` as :class:`estimators.platform_flows.PlatformEstimator` for the pair (``hold-last``: its state
+    kept as it is), or a ``ValueError`` naming ``platform`` and the names that take one."""
+    from estimators.platform_flows import PlatformEstimator
+
+    pair = {"platform": "cart-pan" if platform is None else platform,
+            "features": "points" if features is None else features}
+    if name not in PLATFORM_NAMES:
+        raise ValueError(f"estimator {name!r} is for the paper's pair (platform 'cart-pan' with features 'points'), got "
+                         f"platform = {pair['platform']!r} with features = {pair['features']!r}; the names that take "
+                         f"another platform or features: {', '.join(PLATFORM_NAMES)}")
+    if name == "hold-last":
+        return _platform_hold_last()(**pair, method="euler", **options)
+    return PlatformEstimator(**pair, method=PLATFORM_NAMES[name], **options)
+
+
+def _platform_hold_last():
+    import numpy as np
+
+    from estimators.platform_flows import PlatformEstimator
+
+    class PlatformHoldLast(PlatformEstimator):
+        """The baseline on any platform: the features and depths kept as they were when the image was lost."""
+
+        def properties(self):
+            return {**super().properties(), "name": "hold-last", "order": None, "baseline": True}
+
+        def propagate(self, psi, u, q, dt):
+            psi = np.array(psi, dtype=float)
+            self.features.check_depth(self.features.split(psi if psi.ndim == 2 else psi[None])[1])
+            return psi
+
+    return PlatformHoldLast
+
+
+def create(name_or_estimator, *, platform=None, features=None, **options):
+    """An estimator by registered name or class (with keyword options such as ``Dx``, ``f``), or an instance as is.
+
+    ``platform`` (a name of :mod:`robot.platforms`, or a platform) and ``features`` (``"points"``, ``"lines"``):
+    for another pair than the paper's (``cart-pan`` with ``points``, which builds the registered estimators
+    as without them), ``euler``, ``rk4``, ``scipy``, ``exact`` and ``hold-last`` build
+    :class:`estimators.platform_flows.PlatformEstimator` for it (options ``substeps``, ``f``)."""
+    if not _is_default_pair(platform, features):
+        if not isinstance(name_or_estimator, str):
+            raise ValueError(f"platform and features are given with a registered name, got {name_or_estimator!r}")
+        return _create_for_platform(name_or_estimator, platform, features, options)
     if isinstance(name_or_estimator, type):
         if not hasattr(name_or_estimator, "propagate"):
             raise TypeError(f"create takes an estimator class, got the class {name_or_estimator.__name__}")

@@ -1,6 +1,6 @@
 """The ``visloss`` command line: one dispatch table (:data:`COMMANDS`) of the commands, each declared by its
-module (``add_arguments(parser)`` and ``main(args)``), and the ``run``, ``study``, ``scenarios``, ``sweeps``
-and ``estimators`` commands themselves."""
+module (``add_arguments(parser)`` and ``main(args)``), and the ``run``, ``study``, ``scenarios``, ``sweeps``,
+``estimators`` and ``platforms`` commands themselves."""
 
 from __future__ import annotations
 
@@ -69,6 +69,8 @@ COMMANDS = {
                           entry="estimators_command"),
     "run": Command("one closed-loop run of a scenario: log, metrics.json and figures", arguments="run_arguments",
                    entry="run_command"),
+    "platforms": Command("list the registered platforms: inputs, configuration, closed forms by feature",
+                         arguments=None, entry="platforms_command"),
     "scenarios": Command("list the built-in scenarios", arguments=None, entry="scenarios_command"),
     "sweeps": Command("list the shipped sweep specifications (`visloss sweep NAME` runs one)", arguments=None,
                       entry="sweeps_command"),
@@ -255,6 +257,27 @@ def estimators_command(args) -> int:
         caps = estimators.Capabilities.of(props)
         flags = [k for k in ("batched", "differentiable", "provides_covariance", "learns_depth") if getattr(caps, k)]
         print(f"{name:<10} order={order_label(props):<9} {' '.join(flags)}")
+    return 0
+
+
+def platforms_command(args) -> int:
+    """``visloss platforms``: each registered platform's inputs (with units), configuration and, for each feature,
+    its closed form (``eq6``, ``rigid``) or ``none`` (a Runge-Kutta scheme or ``scipy`` is then the reference);
+    read from the classes, so the arm is listed without the Robotics Toolbox."""
+    from estimators.platform_flows import closed_form_kind, has_closed_form
+    from robot import features, platforms
+
+    for name in platforms.names():
+        info, factory = platforms.describe(name), platforms.get(name)
+        forms = []
+        for feature, kind in features.FEATURES.items():
+            form = closed_form_kind(factory, kind) if isinstance(factory, type) else (
+                "yes" if has_closed_form(factory, feature) else None)
+            forms.append(f"{feature}={form or 'none'}")
+        print(f"{name:<12} inputs: {', '.join(info['inputs'])}")
+        print(f"{'':<12} configuration: {', '.join(info['configuration']) or '(none)'}")
+        print(f"{'':<12} closed form: {' '.join(forms)}")
+    print("build one's estimator with estimators.create('rk4', platform=NAME, features='points')")
     return 0
 
 

@@ -17,7 +17,8 @@ from experiments import cli
 def test_every_command_has_a_smoke_test():
     commands = set(cli.build_parser()._subparsers._group_actions[0].choices)
     tested = {"validate", "bench", "estimators", "scenarios", "run", "compare", "sweep", "sensitivity", "study",
-              "export", "replay", "sweeps"}  # export and replay: tests/experiments/logs/test_logs.py; sweeps: tests/experiments/test_newcomer.py
+              "export", "replay", "sweeps", "platforms"}  # export and replay: tests/experiments/logs/test_logs.py; sweeps: tests/experiments/test_newcomer.py
+    # platforms: tests/experiments/test_platforms_command.py
     assert commands == tested, commands ^ tested
 
 
