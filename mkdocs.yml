@@ -17,6 +17,7 @@ nav:
   - Estimators and plugins:
       - The estimator interface: estimators.md
       - A complete plugin: plugin-example.md
+      - Platforms and features: platforms.md
   - Your robot's logs: logs.md
   - Reference:
       - Scenario files: reference/scenario.md
