@@ -26,9 +26,10 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import warnings
-from importlib.metadata import entry_points
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
+
+from robot.plugins import load_factory, read_group
 
 ENTRY_POINT_GROUP = "visloss.estimators"
 
@@ -140,12 +141,7 @@ def _load_plugins() -> None:
     for name, (target, module, _) in _OPTIONAL.items():
         if name not in _registry and importlib.util.find_spec(module) is not None:
             _registry[name] = target
-    try:
-        eps = entry_points(group=ENTRY_POINT_GROUP)
-    except Exception as exc:  # a corrupt distribution's metadata must not break the package
-        warnings.warn(f"could not read entry points {ENTRY_POINT_GROUP!r}: {exc}", PluginWarning, stacklevel=3)
-        return
-    for ep in eps:
+    for ep in read_group(ENTRY_POINT_GROUP, PluginWarning):
         if ep.name not in _registry:
             _registry[ep.name] = ep
             _plugin_names.add(ep.name)
@@ -164,12 +160,7 @@ def reload_plugins() -> None:
 
 def _resolve(name: str, target) -> Callable[..., Any] | None:
     try:
-        if isinstance(target, str):
-            module, _, attr = target.partition(":")
-            return getattr(importlib.import_module(module), attr)
-        if hasattr(target, "load"):  # an entry point
-            return target.load()
-        return target
+        return load_factory(target)
     except Exception as exc:
         if name in _BUILTINS or name in _OPTIONAL:
             raise

@@ -12,10 +12,10 @@ fails to load warns with its name and is skipped.
 
 from __future__ import annotations
 
-import importlib
 import warnings
-from importlib.metadata import entry_points
 from typing import Any, Callable
+
+from robot.plugins import load_factory, read_group
 
 ENTRY_POINT_GROUP = "visloss.platforms"
 DEFAULT = "cart-pan"
@@ -57,21 +57,13 @@ def _load_plugins() -> None:
     if _plugins_loaded:
         return
     _plugins_loaded = True
-    try:
-        eps = entry_points(group=ENTRY_POINT_GROUP)
-    except Exception as exc:  # a corrupt distribution's metadata must not break the package
-        warnings.warn(f"could not read entry points {ENTRY_POINT_GROUP!r}: {exc}", PlatformPluginWarning, stacklevel=3)
-        return
-    for ep in eps:
+    for ep in read_group(ENTRY_POINT_GROUP, PlatformPluginWarning):
         _registry.setdefault(ep.name, ep)
 
 
 def _resolve(name: str, target) -> Callable[..., Any] | None:
     try:
-        if isinstance(target, str):
-            module, _, attr = target.partition(":")
-            return getattr(importlib.import_module(module), attr)
-        return target.load() if hasattr(target, "load") else target
+        return load_factory(target)
     except Exception as exc:
         if name in _BUILTINS:
             raise

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robot import platforms, psi_dot, reduced_jacobian
+from robot import platforms, plugins, psi_dot, reduced_jacobian
 from robot.features import Points
 from robot.geometry import RobotGeometry
 from robot.platforms import registry
@@ -141,7 +141,7 @@ def test_entry_points_are_read_lazily_and_a_broken_one_warns(monkeypatch):
         calls.append(group)
         return [_EntryPoint("plugged", platforms.FreeCamera), _EntryPoint("broken", ImportError("no module"))]
 
-    monkeypatch.setattr(registry, "entry_points", fake_entry_points)
+    monkeypatch.setattr(plugins, "entry_points", fake_entry_points)  # where every registry reads its group
     monkeypatch.setattr(registry, "_plugins_loaded", False)
     monkeypatch.setattr(registry, "_registry", dict(registry._BUILTINS))
     platforms.get("cart-pan")  # a built-in found without reading the group
