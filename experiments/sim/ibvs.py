@@ -28,7 +28,7 @@ import numpy as np
 import estimators
 from robot.features import Points
 from robot.platforms import create as create_platform
-from robot.platforms.rigid_motion import pose_step
+from robot.platforms.rigid_motion import mvtb_delta, pose_step
 
 DEPTHS = ("current", "desired")
 MOTIONS = ("exact", "mvtb")
@@ -157,19 +157,6 @@ class IbvsResult:
     final_error: float
     success: bool
     steps: int | None
-
-
-def mvtb_delta(v) -> np.ndarray:
-    """MVTB's first-order pose step ``SE3.Delta(v) = trnorm(I + [v]^)`` (spatialmath's ``trnorm``: keep ``a``,
-    ``n = o x a``, ``o = a x n``, columns normalized)."""
-    T = np.eye(4)
-    T[:3, :3] += np.array([[0, -v[5], v[4]], [v[5], 0, -v[3]], [-v[4], v[3], 0]])
-    T[:3, 3] = v[:3]
-    o, a = T[:3, 1], T[:3, 2]
-    n = np.cross(o, a)
-    o = np.cross(a, n)
-    T[:3, :3] = np.column_stack([n / np.linalg.norm(n), o / np.linalg.norm(o), a / np.linalg.norm(a)])
-    return T
 
 
 def ibvs_twist(s, z, s_star, gain: float, f: float = 1.0) -> np.ndarray:

@@ -6,26 +6,24 @@ from __future__ import annotations
 import argparse
 
 
-def count(text: str) -> int:
-    """An argparse type: an integer >= 0 (a seed, a number of cases)."""
+def _integer_at_least(least: int, text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+        raise argparse.ArgumentTypeError(f"must be an integer >= {least}, got {text!r}") from None
+    if value < least:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {least}, got {value}")
     return value
+
+
+def count(text: str) -> int:
+    """An argparse type: an integer >= 0 (a seed, a number of cases)."""
+    return _integer_at_least(0, text)
 
 
 def positive(text: str) -> int:
     """An argparse type: an integer >= 1 (a batch size, a number of workers)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
-    return value
+    return _integer_at_least(1, text)
 
 
 def add_set(parser: argparse.ArgumentParser) -> None:

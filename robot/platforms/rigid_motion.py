@@ -93,3 +93,16 @@ def pose_step(twist, t) -> np.ndarray:
     step[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, p)
     step[..., 3, 3] = 1.0
     return step
+
+
+def mvtb_delta(v) -> np.ndarray:
+    """MVTB's first-order pose step ``SE3.Delta(v) = trnorm(I + [v]^)`` (spatialmath's ``trnorm``: keep ``a``,
+    ``n = o x a``, ``o = a x n``, columns normalized)."""
+    T = np.eye(4)
+    T[:3, :3] += np.array([[0, -v[5], v[4]], [v[5], 0, -v[3]], [-v[4], v[3], 0]])
+    T[:3, 3] = v[:3]
+    o, a = T[:3, 1], T[:3, 2]
+    n = np.cross(o, a)
+    o = np.cross(a, n)
+    T[:3, :3] = np.column_stack([n / np.linalg.norm(n), o / np.linalg.norm(o), a / np.linalg.norm(a)])
+    return T

@@ -11,7 +11,7 @@ import pytest
 
 from robot import features
 from robot.features import Lines, Points, image_line, interpretation_normal
-from robot.platforms.rigid_motion import plane_motion, point_motion
+from robot.platforms.rigid_motion import mvtb_delta, plane_motion, point_motion
 
 MVTB = json.loads((Path(__file__).resolve().parents[1] / "data" / "mvtb_interaction.json").read_text())
 
@@ -109,18 +109,6 @@ def test_layout_split_join_and_errors():
         pts.psi_dot(psi, np.zeros(3))
 
 
-def _mvtb_delta_step(v) -> np.ndarray:
-    """MVTB's pose step ``SE3.Delta(v) = trnorm(I + [v]^)`` (spatialmath: keep ``a``, ``n = o x a``, ``o = a x n``)."""
-    T = np.eye(4)
-    T[:3, :3] += np.array([[0, -v[5], v[4]], [v[5], 0, -v[3]], [-v[4], v[3], 0]])
-    T[:3, 3] = v[:3]
-    o, a = T[:3, 1], T[:3, 2]
-    n = np.cross(o, a)
-    o = np.cross(a, n)
-    T[:3, :3] = np.column_stack([n / np.linalg.norm(n), o / np.linalg.norm(o), a / np.linalg.norm(a)])
-    return T
-
-
 def test_point_ibvs_repeats_mvtb_simulation():
     # MVTB's IBVS (tests/data/mvtb_ibvs.json): v = -lambda pinv(L) e, then pose = pose @ SE3.Delta(v); with our
     # point matrix and that step the run is MVTB's to round-off accumulated over 40 steps (1e-12)
@@ -136,7 +124,7 @@ def test_point_ibvs_repeats_mvtb_simulation():
         np.testing.assert_allclose(s, uv_ref, rtol=1e-12, atol=1e-12)
         e = (s - p_star).ravel()  # point after point: MVTB's column-wise flattening of its 2 x N array
         v = -gain * np.linalg.pinv(Points().interaction(s, z, f)) @ e
-        step = _mvtb_delta_step(v)
+        step = mvtb_delta(v)
         # MVTB records the step's tr2delta: its translation and vex(R - I)
         R = step[:3, :3] - np.eye(3)
         np.testing.assert_allclose(np.r_[step[:3, 3], 0.5 * (R[2, 1] - R[1, 2]), 0.5 * (R[0, 2] - R[2, 0]),
