@@ -29,20 +29,22 @@ def save_figure(fig, out: Path, stem: str, dpi: int = 120, formats: tuple[str, .
     return paths
 
 
-#: One colour per estimator in every figure (matplotlib's tab10, then tab20 for plugins).
+#: One colour per estimator in every figure (matplotlib's tab10, then tab20 for plugins); a filter over another
+#: flow takes the light shade of its filter's colour.
 ESTIMATOR_COLORS = {
     "exact": "#1f77b4", "exact-jax": "#17becf", "exact-numba": "#aec7e8", "casadi": "#9467bd", "scipy": "#8c564b", "rk4": "#2ca02c",
-    "abm4": "#bcbd22", "euler": "#ff7f0e", "ekf": "#d62728", "ukf": "#e377c2", "hold-last": "#7f7f7f",
+    "abm4": "#bcbd22", "euler": "#ff7f0e", "ekf": "#d62728", "ekf-rk4": "#ff9896", "ukf": "#e377c2", "hold-last": "#7f7f7f",
 }
 
 
 def estimator_color(name: str) -> str:
     """The fixed colour of ``name``: the same in every figure and every run; a plugin gets one of tab20's
-    colours by a stable hash of its name."""
+    colours that no built-in has, by a stable hash of its name."""
     if name in ESTIMATOR_COLORS:
         return ESTIMATOR_COLORS[name]
     import zlib
 
     from matplotlib import colormaps, colors
 
-    return colors.to_hex(colormaps["tab20"](zlib.crc32(name.encode()) % 20))
+    free = [c for c in (colors.to_hex(colormaps["tab20"](i)) for i in range(20)) if c not in ESTIMATOR_COLORS.values()]
+    return free[zlib.crc32(name.encode()) % len(free)]
